@@ -1,0 +1,12 @@
+# The default: sized for a 2-core machine (see the README for its time and disk use).
+defaults:
+  - base
+  - _self_
+name: small
+scenes: {small: 4, medium: 10, large: 6}
+test_fraction: 0.25
+episodes_per_scene: {small: 15, medium: 18, large: 20}
+layout:
+  area: {small: [10.0, 19.0], medium: [25.0, 75.0], large: [85.0, 120.0]}
+camera:
+  resolution: 96

@@ -1,0 +1,39 @@
+"""Hydra configuration: where the configs live, composing them in code, typed sections."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, TypeVar
+
+from omegaconf import DictConfig, OmegaConf
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+HYDRA_VERSION_BASE = "1.3"
+
+T = TypeVar("T")
+
+
+def compose(config_name: str, overrides: list[str] | None = None) -> DictConfig:
+    """The config that ``python -m flona.<config_name> overrides...`` would run with (for tests, notebooks)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=HYDRA_VERSION_BASE):
+        return hydra_compose(config_name=config_name, overrides=overrides or [], return_hydra_config=False)
+
+
+def to_dataclass(cls: type[T], node: Any, where: str) -> T:
+    """Build dataclass ``cls`` from config ``node``; unknown or missing keys name ``where`` in the error."""
+    values = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node or {})
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; known keys: {sorted(fields)}")
+    for name, f in fields.items():  # lists from YAML become tuples where the dataclass expects them
+        if name in values and isinstance(values[name], list) and "tuple" in str(f.type):
+            values[name] = tuple(values[name])
+    try:
+        return cls(**values)
+    except TypeError as exc:
+        raise ValueError(f"{where}: {exc}") from None

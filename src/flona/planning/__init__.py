@@ -1,0 +1,1 @@
+"""Planning on occupancy grids: A*, free space, paths."""

@@ -1,0 +1,76 @@
+"""Occupancy grids for planning: free space shrunk by the robot radius, coarse planning grids,
+line-of-sight checks. Maps are (H, W) uint8 with 0 = obstacle (the FloNa convention)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from flona.map_frame import MapFrame
+
+
+def free_space(occupancy_map: np.ndarray, radius: float, resolution: float) -> np.ndarray:
+    """(H, W) bool: pixels at least ``radius`` metres from every obstacle pixel (map value 0)."""
+    if occupancy_map.ndim != 2:
+        raise ValueError(f"expected a (H, W) map, got shape {occupancy_map.shape}")
+    free = (occupancy_map > 0).astype(np.uint8)
+    dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return dist * resolution > radius
+
+
+def largest_component(free: np.ndarray) -> np.ndarray:
+    """The largest 8-connected region of a bool grid."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(free.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros_like(free, dtype=bool)
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
+@dataclass
+class PlanningGrid:
+    """A coarse grid over a fine free-space mask: a coarse cell is free only if all its pixels are.
+
+    ``free`` is (H // factor, W // factor) bool; ``fine`` the full-resolution mask it came from.
+    """
+
+    fine: np.ndarray
+    frame: MapFrame
+    factor: int
+    free: np.ndarray
+
+    @classmethod
+    def from_free_space(cls, fine: np.ndarray, frame: MapFrame, cell: float) -> "PlanningGrid":
+        factor = max(1, int(round(cell / frame.resolution)))
+        h, w = fine.shape[0] // factor, fine.shape[1] // factor
+        blocks = fine[: h * factor, : w * factor].reshape(h, factor, w, factor)
+        return cls(fine, frame, factor, blocks.all(axis=(1, 3)))
+
+    @property
+    def cell(self) -> float:
+        return self.factor * self.frame.resolution
+
+    def to_cell(self, xy: np.ndarray) -> tuple[int, int]:
+        rows, cols = self.frame.world_to_index(np.asarray(xy))
+        return int(rows) // self.factor, int(cols) // self.factor
+
+    def cell_centers(self, cells: np.ndarray) -> np.ndarray:
+        """(N, 2) int [row, col] coarse cells -> (N, 2) metres."""
+        cells = np.asarray(cells)
+        centre = (cells + 0.5) * self.factor
+        return self.frame.pixel_to_world(centre[:, ::-1])
+
+    def is_free(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 2) metres -> (...) bool on the fine mask (False off the map)."""
+        xy = np.asarray(xy)
+        inside = self.frame.contains(xy)
+        rows, cols = self.frame.world_to_index(xy)
+        rows, cols = np.clip(rows, 0, self.fine.shape[0] - 1), np.clip(cols, 0, self.fine.shape[1] - 1)
+        return inside & self.fine[rows, cols]
+
+    def line_is_free(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether the segment a -> b (metres) stays on free fine pixels."""
+        n = int(np.ceil(np.linalg.norm(np.subtract(b, a)) / (0.5 * self.frame.resolution))) + 1
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        return bool(self.is_free(np.asarray(a) * (1 - t) + np.asarray(b) * t).all())

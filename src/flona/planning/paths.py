@@ -1,0 +1,48 @@
+"""Paths as (N, 2) polylines in metres: planning on a grid, shortcuts, resampling, lengths."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flona.planning.astar import astar
+from flona.planning.grid import PlanningGrid
+
+
+def path_length(points: np.ndarray) -> float:
+    """Length in metres of a (N, 2) polyline."""
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
+
+
+def shortcut(grid: PlanningGrid, points: np.ndarray) -> np.ndarray:
+    """Drop waypoints while the straight segment between the kept ones stays free (string pulling)."""
+    kept, i = [points[0]], 0
+    while i < len(points) - 1:
+        j = len(points) - 1
+        while j > i + 1 and not grid.line_is_free(points[i], points[j]):
+            j -= 1
+        kept.append(points[j])
+        i = j
+    return np.array(kept)
+
+
+def resample(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` metres along a (N, 2) polyline, ending exactly at its last point."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-9])
+    points, arc = points[keep], np.concatenate([[0.0], np.cumsum(seg[seg > 1e-9])])
+    if len(points) == 1:
+        return points.copy()
+    s = np.arange(0.0, arc[-1], spacing)
+    if arc[-1] - s[-1] > 1e-9:
+        s = np.append(s, arc[-1])
+    return np.stack([np.interp(s, arc, points[:, 0]), np.interp(s, arc, points[:, 1])], -1)
+
+
+def plan_path(grid: PlanningGrid, start: np.ndarray, goal: np.ndarray, smooth: bool = True) -> np.ndarray | None:
+    """Shortest path (metres, (N, 2), from ``start`` to ``goal`` exactly) on the grid, or None."""
+    start, goal = np.asarray(start, float), np.asarray(goal, float)
+    cells = astar(grid.free, grid.to_cell(start), grid.to_cell(goal))
+    if cells is None:
+        return None
+    points = np.concatenate([start[None], grid.cell_centers(cells), goal[None]])
+    return shortcut(grid, points) if smooth else points

@@ -1,0 +1,1 @@
+"""pybullet simulation of generated scenes: loading, camera, rendering."""
