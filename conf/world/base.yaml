@@ -1,7 +1,7 @@
 # Settings shared by every world preset; the presets (tiny, small, paper) override sizes and counts.
 name: base
 scenes: {small: 1, medium: 1, large: 1}   # scenes per size class (< 20, 20-80, > 80 m^2)
-test_fraction: 0.25                       # share of each size class held out as test scenes
+test_fraction: 0.25                       # share of the scenes held out as test scenes (spread over sizes)
 episodes_per_scene: {small: 150, medium: 180, large: 200}
 test_pairs_per_scene: 10                  # fixed start/goal pairs per test scene for evaluation
 layout:

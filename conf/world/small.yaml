@@ -3,7 +3,7 @@ defaults:
   - base
   - _self_
 name: small
-scenes: {small: 4, medium: 10, large: 6}
+scenes: {small: 6, medium: 16, large: 10}
 test_fraction: 0.25
 episodes_per_scene: {small: 15, medium: 18, large: 20}
 layout:

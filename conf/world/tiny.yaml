@@ -4,7 +4,7 @@ defaults:
   - _self_
 name: tiny
 scenes: {small: 2, medium: 1, large: 0}
-test_fraction: 0.5
+test_fraction: 0.34    # one of the three scenes
 episodes_per_scene: {small: 4, medium: 5, large: 5}
 test_pairs_per_scene: 4
 layout:

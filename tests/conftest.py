@@ -1,0 +1,42 @@
+import numpy as np
+import pytest
+
+from flona.config import compose, to_dataclass
+from flona.data.generation import generate_world
+from flona.scenes import FurnitureConfig, LayoutConfig
+
+# A world small enough to build in a few seconds: one small and one medium scene, few episodes.
+MICRO_WORLD = ["world=tiny", "world.scenes={small: 1, medium: 1, large: 0}",
+               "world.episodes_per_scene={small: 2, medium: 3, large: 3}", "world.camera.resolution=32"]
+
+
+def world_cfg(overrides=()):
+    return compose("generate", [*MICRO_WORLD, *overrides]).world
+
+
+@pytest.fixture(scope="session")
+def base_world():
+    return compose("generate", ["world=small"]).world
+
+
+@pytest.fixture(scope="session")
+def layout_cfg(base_world):
+    return to_dataclass(LayoutConfig, base_world.layout, "world.layout")
+
+
+@pytest.fixture(scope="session")
+def furniture_cfg(base_world):
+    return to_dataclass(FurnitureConfig, base_world.furniture, "world.furniture")
+
+
+@pytest.fixture(scope="session")
+def micro_world(tmp_path_factory):
+    """Root of a generated micro world (built once per test session)."""
+    root = tmp_path_factory.mktemp("micro_world")
+    generate_world(root, world_cfg(), seed=0, workers=1, show_progress=False)
+    return root
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)

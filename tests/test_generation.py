@@ -1,0 +1,107 @@
+import filecmp
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import world_cfg
+from flona.data.generation import generate_world, plan_world
+from flona.data.reader import FloNaDataset
+from flona.data.validate import validate_dataset
+from flona.data.writer import SceneWriter
+
+
+def _files(root: Path) -> dict[str, Path]:
+    return {str(p.relative_to(root)): p for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _assert_identical(a: Path, b: Path):
+    fa, fb = _files(a), _files(b)
+    assert fa.keys() == fb.keys()
+    different = [k for k in fa if not filecmp.cmp(fa[k], fb[k], shallow=False)]
+    assert not different, f"files differ: {different[:5]}"
+
+
+def test_world_layout_and_contents(micro_world):
+    ds = FloNaDataset(micro_world)
+    assert ds.scenes_dir == "scenes_2"
+    assert [s.split for s in ds.scenes()] == ["train", "test"]  # one of two scenes held out
+    test = ds.scenes("test")[0]
+    pairs = ds.test_episodes(test.name)
+    assert len(pairs) == 3  # tiny: 4 pairs per test scene, but the micro world has 3 episodes there
+    for pair in pairs:
+        traj = ds.trajectory(test.name, pair["traj"])
+        assert np.allclose(pair["goal"], traj[-1, :2]) and np.allclose(pair["start"], traj[0, :2])
+    assert set(ds.floor_shapes) == {s.name for s in ds.scenes()}
+    for s in ds.scenes():
+        assert ds.floor_shapes[s.name] == ds.map(s.name).shape[1]
+        k = ds.trajectory_ids(s.name)[0]
+        assert ds.frame(s.name, k, 0).shape == (32, 32, 3)
+    assert validate_dataset(micro_world) == []
+
+
+def test_same_seed_same_bytes_other_seed_other_world(micro_world, tmp_path):
+    generate_world(tmp_path / "again", world_cfg(), seed=0, show_progress=False)
+    _assert_identical(micro_world, tmp_path / "again")
+    generate_world(tmp_path / "other", world_cfg(), seed=1, show_progress=False)
+    a = np.load(next((micro_world).rglob("traj_0.npy")))
+    b = np.load(next((tmp_path / "other").rglob("traj_0.npy")))
+    assert a.shape != b.shape or not np.allclose(a, b)
+
+
+def test_two_workers_give_the_same_world(micro_world, tmp_path):
+    generate_world(tmp_path / "w2", world_cfg(), seed=0, workers=2, show_progress=False)
+    _assert_identical(micro_world, tmp_path / "w2")
+
+
+def test_resume_after_interrupted_run(micro_world, tmp_path, monkeypatch):
+    root = tmp_path / "resumed"
+    calls = {"n": 0}
+    original = SceneWriter.write_episode
+
+    def dying(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 4:  # the first scene has 2 episodes: die inside the second scene
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(SceneWriter, "write_episode", dying)
+    with pytest.raises(KeyboardInterrupt):
+        generate_world(root, world_cfg(), seed=0, show_progress=False)
+    monkeypatch.setattr(SceneWriter, "write_episode", original)
+    first, second = plan_world(world_cfg(), 0)
+    done = root / "scenes_2" / first.split / first.name
+    assert done.is_dir() and not (root / "scenes_2" / second.split / second.name).exists()
+    stamp = (done / "traj_0" / "traj_0.npy").stat().st_mtime_ns
+    generate_world(root, world_cfg(), seed=0, show_progress=False)
+    assert (done / "traj_0" / "traj_0.npy").stat().st_mtime_ns == stamp  # complete scenes are kept
+    _assert_identical(micro_world, root)
+
+
+def test_refuses_to_mix_worlds(micro_world, tmp_path):
+    with pytest.raises(ValueError, match="other parameters"):
+        generate_world(micro_world, world_cfg(["world.camera.resolution=40"]), seed=0, show_progress=False)
+    (tmp_path / "stuff.txt").write_text("x")
+    with pytest.raises(ValueError, match="not empty"):
+        generate_world(tmp_path, world_cfg(), seed=0, show_progress=False)
+
+
+def test_bad_config_keys_are_named(tmp_path):
+    with pytest.raises(ValueError, match=r"world.layout: unknown key\(s\) \['doors'\]"):
+        generate_world(tmp_path / "w", world_cfg(["+world.layout.doors=3"]), show_progress=False)
+    with pytest.raises(ValueError, match="door_width"):
+        generate_world(tmp_path / "w", world_cfg(["world.layout.door_width=[0.5,0.9]"]), show_progress=False)
+
+
+@pytest.mark.slow
+def test_command_line_generates_a_valid_tiny_world(tmp_path):
+    out = tmp_path / "tiny"
+    run = subprocess.run([sys.executable, "-m", "flona.generate", "world=tiny", f"out_dir={out}", "seed=0",
+                          f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert f"is at {out}" in run.stdout
+    check = subprocess.run([sys.executable, "-m", "flona.data.validate", str(out)], capture_output=True, text=True)
+    assert check.returncode == 0, check.stdout[-2000:]
+    assert "no problems found" in check.stdout

@@ -1,0 +1,105 @@
+import numpy as np
+import pytest
+
+from flona.map_frame import MapFrame
+from flona.planning.astar import astar
+from flona.planning.grid import PlanningGrid, free_space
+from flona.planning.paths import path_length, plan_path, resample
+
+
+def _length(cells):
+    return float(np.linalg.norm(np.diff(cells, axis=0), axis=1).sum())
+
+
+def test_astar_straight_and_around_a_wall():
+    free = np.ones((20, 20), bool)
+    assert _length(astar(free, (0, 0), (0, 19))) == pytest.approx(19)
+    assert _length(astar(free, (0, 0), (19, 19))) == pytest.approx(19 * np.sqrt(2))
+    free[:, 10] = False
+    free[19, 10] = True  # one gap at the bottom
+    path = astar(free, (0, 0), (0, 19))
+    assert all(free[r, c] for r, c in path)
+    # diagonally down to (19, 9), straight through the gap to (19, 11) (no corner cutting), up to (0, 19)
+    assert _length(path) == pytest.approx((9 * np.sqrt(2) + 10) + 2 + (8 * np.sqrt(2) + 11))
+
+
+def _dijkstra_length(free, start, goal):
+    """Reference: plain Dijkstra with the same moves (8-connected, no corner cutting)."""
+    import heapq
+
+    h, w = free.shape
+    dist = {start: 0.0}
+    heap = [(0.0, start)]
+    while heap:
+        d, (r, c) = heapq.heappop(heap)
+        if (r, c) == goal:
+            return d
+        if d > dist[(r, c)]:
+            continue
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                nr, nc = r + dr, c + dc
+                if (dr or dc) and 0 <= nr < h and 0 <= nc < w and free[nr, nc]:
+                    if dr and dc and not (free[r + dr, c] and free[r, c + dc]):
+                        continue
+                    nd = d + (np.sqrt(2) if dr and dc else 1.0)
+                    if nd < dist.get((nr, nc), np.inf):
+                        dist[(nr, nc)] = nd
+                        heapq.heappush(heap, (nd, (nr, nc)))
+    return None
+
+
+def test_astar_is_optimal_on_random_grids():
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        free = rng.random((25, 25)) > 0.3
+        cells = np.argwhere(free)
+        a, b = (tuple(int(v) for v in cells[i]) for i in rng.choice(len(cells), 2, replace=False))
+        path, ref = astar(free, a, b), _dijkstra_length(free, a, b)
+        if ref is None:
+            assert path is None
+        else:
+            assert _length(path) == pytest.approx(ref)
+            assert tuple(path[0]) == a and tuple(path[-1]) == b
+
+
+def test_astar_no_path_and_bad_endpoints():
+    free = np.ones((10, 10), bool)
+    free[:, 5] = False
+    assert astar(free, (0, 0), (0, 9)) is None
+    with pytest.raises(ValueError, match="not a free cell"):
+        astar(free, (0, 5), (0, 9))
+    with pytest.raises(ValueError, match="start"):
+        astar(free, (-1, 0), (0, 9))
+
+
+def test_astar_does_not_cut_corners():
+    free = np.ones((3, 3), bool)
+    free[0, 1] = free[1, 0] = False
+    assert astar(free, (0, 0), (1, 1)) is None  # the diagonal squeezes between two obstacles
+
+
+def test_resample_spacing_and_ends():
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    out = resample(pts, 0.045)
+    steps = np.linalg.norm(np.diff(out, axis=0), axis=1)
+    assert np.allclose(out[0], pts[0]) and np.allclose(out[-1], pts[-1])
+    # every step is 0.045 m of path; only the step that cuts the corner is a shorter chord
+    assert (np.abs(steps[:-1] - 0.045) > 1e-9).sum() == 1
+    assert steps.min() >= 0.045 / np.sqrt(2) - 1e-9 or steps.argmin() == len(steps) - 1
+    assert 0 < steps[-1] <= 0.045 + 1e-9
+
+
+def test_plan_path_stays_free_and_is_shortcut():
+    frame = MapFrame(400, 400, 0.01)
+    occ = np.full((400, 400), 255, np.uint8)
+    occ[:, 195:205] = 0
+    occ[300:, 195:205] = 255  # a door at the bottom
+    grid = PlanningGrid.from_free_space(free_space(occ, 0.18, 0.01), frame, 0.05)
+    start, goal = np.array([-1.0, -1.0]), np.array([1.0, -1.0])
+    path = plan_path(grid, start, goal)
+    assert np.allclose(path[0], start) and np.allclose(path[-1], goal)
+    dense = resample(path, 0.01)
+    assert grid.is_free(dense).all()
+    assert len(path) <= 4  # straight segments to the door corners and on
+    assert path_length(path) < path_length(plan_path(grid, start, goal, smooth=False))
