@@ -2,9 +2,34 @@
 
 from __future__ import annotations
 
+import ctypes
+import os
+import sys
+
 import numpy as np
-import pybullet as pb
 import trimesh
+
+
+def _import_pybullet_quietly():
+    """pybullet prints its build date through C stdio on import; keep users' logs clean."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved, devnull = (os.dup(1), os.dup(2)), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
+    try:
+        import pybullet
+
+        ctypes.CDLL(None).fflush(None)
+    finally:
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+    return pybullet
+
+
+pb = _import_pybullet_quietly()
 
 from flona.scenes.scene import Scene
 from flona.sim.camera import CameraConfig, view_target
@@ -55,6 +80,26 @@ class SimWorld:
             lightDirection=LIGHT_DIRECTION, flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client,
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(r, r, 4)[:, :, :3]
+
+    def render_top_view(self, resolution: int = 512, ceiling: float | None = None) -> tuple[np.ndarray, float]:
+        """(R, R, 3) near-orthographic view from above of the loaded scene, cut just below the ceiling.
+
+        Returns the image and its side in metres (centred on the origin, x to the right, y down).
+        """
+        f = self.scene.layout.footprint
+        side = 2 * max(abs(f.x0), abs(f.x1), abs(f.y0), abs(f.y1)) + 1.0
+        ceiling = ceiling if ceiling is not None else min(b.center[2] - b.size[2] / 2
+                                                           for p in self.scene.parts_of("ceiling") for b in p.boxes)
+        distance = 100.0  # far away with a narrow field of view: almost orthographic
+        fov = float(np.degrees(2 * np.arctan(side / 2 / (distance - ceiling))))
+        # from above, +x right means +y up; flipped afterwards so that +y runs down as on the maps
+        view = pb.computeViewMatrix([0, 0, distance], [0, 0, 0], [0, 1, 0])
+        projection = pb.computeProjectionMatrixFOV(fov, 1.0, distance - ceiling + 0.05, distance + 1.0)
+        _, _, rgba, _, _ = pb.getCameraImage(resolution, resolution, view, projection, renderer=pb.ER_TINY_RENDERER,
+                                             shadow=0, lightDirection=LIGHT_DIRECTION,
+                                             flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
+        image = np.asarray(rgba, dtype=np.uint8).reshape(resolution, resolution, 4)[::-1, :, :3]
+        return np.ascontiguousarray(image), side * distance / (distance - ceiling)
 
     def close(self) -> None:
         if self.client >= 0 and pb.isConnected(self.client):
