@@ -1,0 +1,159 @@
+"""Read a FloNa dataset (official or generated) with errors that name the missing or broken file."""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from flona.data import layout as L
+from flona.io import read_image
+from flona.map_frame import DEFAULT_RESOLUTION, MapFrame
+
+
+class DatasetError(ValueError):
+    """A dataset file or folder is missing or malformed."""
+
+
+@dataclass(frozen=True)
+class SceneEntry:
+    name: str  # <Scene>_<floor>
+    split: str  # train | test
+    dir: Path
+
+
+def find_scenes_dir(root: Path) -> str:
+    """The one ``scenes_<N>`` folder of ``root``."""
+    found = sorted(p.name for p in Path(root).glob("scenes_*") if p.is_dir())
+    if len(found) != 1:
+        raise DatasetError(f"expected exactly one scenes folder (scenes_<N>) in {root}, found {found}")
+    return found[0]
+
+
+def read_trajectory(path: Path) -> np.ndarray:
+    """(T, 4) float64 [x, y, hx, hy] metres; raises DatasetError naming the file if it is unusable."""
+    if not path.is_file():
+        raise DatasetError(f"trajectory file not found: {path}")
+    try:
+        traj = np.load(path, allow_pickle=False)
+    except Exception as exc:  # numpy raises several kinds for truncated or foreign files
+        raise DatasetError(f"unreadable trajectory {path}: {exc}") from None
+    if traj.ndim != 2 or traj.shape[1] != 4 or traj.shape[0] < 1:
+        raise DatasetError(f"trajectory {path}: expected (T, 4) [x, y, hx, hy], got {traj.shape}")
+    traj = traj.astype(np.float64)
+    if not np.isfinite(traj).all():
+        raise DatasetError(f"trajectory {path}: contains NaN or inf")
+    return traj
+
+
+class FloNaDataset:
+    """Index of a dataset root; reads maps, trajectories and frames on demand."""
+
+    def __init__(self, root: str | Path, scenes_dir: str | None = None):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError(f"dataset root not found: {self.root}")
+        self.scenes_dir = scenes_dir or find_scenes_dir(self.root)
+        self._scenes: dict[str, SceneEntry] = {}
+        for split in L.SPLITS:
+            for d in sorted((self.root / self.scenes_dir / split).glob("*")):
+                if d.is_dir():
+                    self._scenes[d.name] = SceneEntry(d.name, split, d)
+
+    def __repr__(self) -> str:
+        counts = {s: len(self.scenes(s)) for s in L.SPLITS}
+        return f"FloNaDataset({self.root}, {self.scenes_dir}, {counts})"
+
+    def scenes(self, split: str | None = None) -> list[SceneEntry]:
+        if split is not None and split not in L.SPLITS:
+            raise DatasetError(f"unknown split {split!r}; expected one of {L.SPLITS}")
+        return [s for s in self._scenes.values() if split is None or s.split == split]
+
+    def scene(self, name: str) -> SceneEntry:
+        if name not in self._scenes:
+            raise DatasetError(f"scene {name!r} not in {self.root / self.scenes_dir}")
+        return self._scenes[name]
+
+    # --- trajectories and frames -------------------------------------------------------------
+    def trajectory_ids(self, name: str) -> list[int]:
+        ids = [int(m.group(1)) for d in self.scene(name).dir.iterdir() if (m := re.fullmatch(r"traj_(\d+)", d.name))]
+        return sorted(ids)
+
+    def trajectory_path(self, name: str, k: int) -> Path:
+        return L.traj_file(self.scene(name).dir, k)
+
+    def trajectory(self, name: str, k: int) -> np.ndarray:
+        """(T, 4) float64 [x, y, hx, hy] metres, (hx, hy) the look-at point about 6 frames ahead."""
+        return read_trajectory(self.trajectory_path(name, k))
+
+    def frame_paths(self, name: str, k: int) -> list[Path]:
+        return sorted(L.traj_dir(self.scene(name).dir, k).glob("[0-9]*.png"))
+
+    def frame_path(self, name: str, k: int, i: int) -> Path:
+        return L.traj_dir(self.scene(name).dir, k) / L.frame_name(i)
+
+    def frame(self, name: str, k: int, i: int) -> np.ndarray:
+        """(R, R, 3) uint8 RGB frame i of trajectory k."""
+        return read_image(self.frame_path(name, k, i))
+
+    # --- maps ------------------------------------------------------------------------------------
+    def map_path(self, name: str) -> Path:
+        return L.map_dir(self.root, self.scene(name).name) / L.MAP_FILE
+
+    def trav_map_path(self, name: str) -> Path:
+        return L.map_dir(self.root, self.scene(name).name) / L.TRAV_MAP_FILE
+
+    def map(self, name: str) -> np.ndarray:
+        """(H, W) uint8 floor plan from trav_maps (the official ``map.png``), 0 = wall."""
+        return read_image(self.map_path(name), grey=True)
+
+    def floor_plan(self, name: str) -> np.ndarray:
+        """(H, W) uint8 floor plan the agent is given: ``floorplan.png``, else ``map.png``."""
+        path = self.scene(name).dir / L.FLOOR_PLAN_FILE
+        return read_image(path, grey=True) if path.is_file() else self.map(name)
+
+    def trav_map(self, name: str) -> np.ndarray:
+        """(H, W) uint8 traversability map, 0 = obstacle."""
+        return read_image(self.trav_map_path(name), grey=True)
+
+    def map_frame(self, name: str) -> MapFrame:
+        """Pixel grid of the scene's maps (resolution from scene.json when present, else 1 cm)."""
+        meta = self.scene_meta(name) or {}
+        h, w = self.map(name).shape
+        return MapFrame(h, w, float(meta.get("resolution", DEFAULT_RESOLUTION)))
+
+    @cached_property
+    def floor_shapes(self) -> dict[str, int]:
+        """{scene: floor-plan side in pixels} from ``trav_maps/floor_shapes.npy``."""
+        path = L.floor_shapes_path(self.root)
+        if not path.is_file():
+            raise DatasetError(f"floor shapes not found: {path}")
+        try:
+            shapes = np.load(path, allow_pickle=True).item()
+        except Exception as exc:
+            raise DatasetError(f"unreadable floor shapes {path}: {exc}") from None
+        if not isinstance(shapes, dict):
+            raise DatasetError(f"{path}: expected a pickled dict {{scene: side}}, got {type(shapes).__name__}")
+        return {str(k): int(np.max(v)) for k, v in shapes.items()}
+
+    # --- generated-data extras (absent from the official data) -----------------------------------
+    def _json(self, name: str, filename: str):
+        path = self.scene(name).dir / filename
+        if not path.is_file():
+            return None
+        try:
+            return json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise DatasetError(f"unreadable JSON {path}: {exc}") from None
+
+    def scene_meta(self, name: str) -> dict | None:
+        """Generator metadata (``scene.json``: resolution, camera, scene description) or None."""
+        return self._json(name, L.SCENE_META_FILE)
+
+    def test_episodes(self, name: str) -> list[dict] | None:
+        """Fixed evaluation pairs ``[{traj, start, start_yaw, goal, shortest_path_length}]`` or None."""
+        return self._json(name, L.TEST_EPISODES_FILE)

@@ -1,0 +1,77 @@
+"""Write one scene into the official layout without ever exposing a half-written scene.
+
+Everything goes to ``<root>/.staging/<Scene>/`` first; ``commit`` moves the maps into ``trav_maps/``
+and then renames the scene folder into ``<scenes_dir>/<split>/``. A scene folder therefore exists
+only once it is complete, which is what resuming relies on.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from flona.data import layout as L
+from flona.io import atomic_save_npy, atomic_write_json, write_png
+
+
+class SceneWriter:
+    def __init__(self, root: Path, scenes_dir: str, split: str, name: str):
+        self.root, self.scenes_dir, self.split, self.name = Path(root), scenes_dir, split, name
+        self.staging = self.root / L.STAGING_DIR / name
+        if self.staging.exists():  # left by an interrupted run
+            shutil.rmtree(self.staging)
+        (self.staging / "scene").mkdir(parents=True)
+        (self.staging / "maps").mkdir()
+
+    @property
+    def final_dir(self) -> Path:
+        return L.scene_dir(self.root, self.scenes_dir, self.split, self.name)
+
+    def write_maps(self, floor_plan: np.ndarray, trav_map: np.ndarray) -> None:
+        """(H, W) uint8 maps, 0 = wall / obstacle; the floor plan also goes next to the episodes."""
+        write_png(self.staging / "maps" / L.MAP_FILE, floor_plan)
+        write_png(self.staging / "maps" / L.TRAV_MAP_FILE, trav_map)
+        write_png(self.staging / "scene" / L.FLOOR_PLAN_FILE, floor_plan)
+
+    def write_episode(self, k: int, traj: np.ndarray, frames: list[np.ndarray]) -> int:
+        """``traj_<k>/traj_<k>.npy`` ((T, 4) float64) and its T frames; returns the number of images."""
+        if len(frames) != len(traj):
+            raise ValueError(f"episode {k}: {len(frames)} frames for a trajectory of {len(traj)} poses")
+        out = L.traj_dir(self.staging / "scene", k)
+        out.mkdir()
+        np.save(out / f"traj_{k}.npy", np.asarray(traj, np.float64))
+        for i, image in enumerate(frames):
+            write_png(out / L.frame_name(i), image)
+        return len(frames)
+
+    def write_json(self, filename: str, obj) -> None:
+        atomic_write_json(self.staging / "scene" / filename, obj)
+
+    def commit(self) -> Path:
+        """Maps first, then the scene folder in one rename: its existence marks the scene complete."""
+        maps = L.map_dir(self.root, self.name)
+        if maps.exists():
+            shutil.rmtree(maps)
+        maps.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(self.staging / "maps", maps)
+        self.final_dir.parent.mkdir(parents=True, exist_ok=True)
+        if self.final_dir.exists():
+            shutil.rmtree(self.final_dir)
+        os.replace(self.staging / "scene", self.final_dir)
+        shutil.rmtree(self.staging)
+        return self.final_dir
+
+
+def is_complete(root: Path, scenes_dir: str, split: str, name: str) -> bool:
+    maps = L.map_dir(root, name)
+    return (L.scene_dir(root, scenes_dir, split, name).is_dir() and (maps / L.MAP_FILE).is_file()
+            and (maps / L.TRAV_MAP_FILE).is_file())
+
+
+def write_floor_shapes(root: Path, shapes: dict[str, int]) -> None:
+    """``trav_maps/floor_shapes.npy``: a pickled {scene: floor-plan side in pixels}, as the official file."""
+    atomic_save_npy(L.floor_shapes_path(root), np.array(dict(sorted(shapes.items())), dtype=object),
+                    allow_pickle=True)
