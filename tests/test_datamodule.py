@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+import torch
+
+from flona.data.datamodule import FixedSegments, FloNaDataModule, SegmentStream
+from flona.data.reader import FloNaDataset
+from flona.data.segments import SegmentConfig, SegmentSampler, to_robot_frame
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return SegmentConfig(context_size=3, horizon=8, image_size=32)
+
+
+def test_batch_shapes(micro_world):
+    dm = FloNaDataModule(str(micro_world), horizon=8, image_size=32, batch_size=4, num_workers=0, val_samples=6)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    shapes = {k: tuple(v.shape) for k, v in batch.items()}
+    assert shapes == {"obs_images": (4, 4, 3, 32, 32), "floor_plan": (4, 3, 32, 32), "position": (4, 2),
+                      "yaw": (4,), "heading_point": (4, 2), "goal": (4, 2), "waypoints": (4, 8, 2), "distance": (4,)}
+    assert all(v.dtype == torch.float32 for v in batch.values())
+    assert len(list(dm.val_dataloader())) == 2  # 6 samples in batches of 4
+
+
+def test_goal_is_resampled_ahead_and_targets_follow_the_expert(micro_world, cfg):
+    sampler = SegmentSampler(FloNaDataset(micro_world), cfg)
+    scene, k = sampler.episodes("train")[0]
+    traj = sampler.trajectory(scene, k)
+    rng = np.random.default_rng(0)
+    offsets = []
+    for _ in range(50):
+        t, g = sampler.draw_indices(rng, len(traj))
+        assert t + cfg.horizon <= g <= len(traj) - 1
+        offsets.append(g - t)
+        s = sampler.sample(scene, k, t, g)
+        assert np.allclose(s["goal"], traj[g, :2]) and s["distance"] == g - t
+        # waypoints are the next H_p expert positions, expressed in the robot frame at t
+        expected = to_robot_frame(traj[t + 1:t + 1 + cfg.horizon, :2], traj[t, :2], float(s["yaw"]))
+        assert np.allclose(s["waypoints"], expected, atol=1e-5)
+    assert len(set(offsets)) > 10  # goals really vary
+
+
+def test_robot_frame_points_forward():
+    assert np.allclose(to_robot_frame(np.array([[1.0, 1.0]]), np.array([1.0, 0.0]), np.pi / 2), [[1.0, 0.0]])
+
+
+def test_distance_in_metres(micro_world):
+    sampler = SegmentSampler(FloNaDataset(micro_world), SegmentConfig(horizon=8, image_size=32,
+                                                                       distance_unit="metres"))
+    scene, k = sampler.episodes("train")[0]
+    s = sampler.sample(scene, k, 0, 20)
+    assert s["distance"] == pytest.approx(20 * 0.045, rel=1e-3)
+
+
+def test_shards_are_disjoint_and_complete(micro_world, cfg):
+    stream = SegmentStream(micro_world, cfg, "train", segments_per_episode=2, seed=0)
+    parts = [stream.owned_episodes(rank, 2, worker, 2) for rank in range(2) for worker in range(2)]
+    flat = np.concatenate(parts)
+    assert set(flat.tolist()) == set(range(len(stream._episodes)))
+    assert len(flat) == len(set(flat.tolist())) + (len(flat) - len(stream._episodes))  # only wrap-around repeats
+
+
+def test_validation_set_is_fixed(micro_world, cfg):
+    a, b = FixedSegments(micro_world, cfg, "test", 5, seed=3), FixedSegments(micro_world, cfg, "test", 5, seed=3)
+    assert a.items == b.items
+    assert np.array_equal(a[2]["obs_images"], b[2]["obs_images"])
+
+
+def test_bad_config_is_named():
+    with pytest.raises(ValueError, match="distance_unit"):
+        SegmentConfig(distance_unit="miles")
+    with pytest.raises(ValueError, match="goal_max_offset"):
+        SegmentConfig(horizon=32, goal_max_offset=10)
