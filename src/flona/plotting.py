@@ -13,7 +13,8 @@ def show_map(ax: plt.Axes, image: np.ndarray, frame: MapFrame, title: str | None
     ax.imshow(image, cmap="gray", vmin=0, vmax=255, extent=frame.extent, interpolation="nearest")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    content = np.argwhere(image < 255) if (image < 255).any() else np.argwhere(image >= 0)
+    background = image[0, 0]  # white around a floor plan, black around a traversability map
+    content = np.argwhere(image != background) if (image != background).any() else np.argwhere(image >= 0)
     (r0, c0), (r1, c1) = content.min(0), content.max(0)
     (x0, y0), (x1, y1) = frame.index_to_world(np.array([r0, r1]), np.array([c0, c1]))
     ax.set_xlim(x0 - crop, x1 + crop)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from flona.config import to_dataclass
 from flona.data import layout as L

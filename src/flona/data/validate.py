@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from flona.data import layout as L
 from flona.data.reader import DatasetError, FloNaDataset, read_trajectory
