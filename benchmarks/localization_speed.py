@@ -1,0 +1,72 @@
+"""Speed of the localizer's geometry on generated scenes: ray-table build, single-frame matching, filter step.
+
+    python benchmarks/localization_speed.py [--seeds 2] [--fov 45 90] [--repeats 20]
+
+For each generated scene (every size class, ``--seeds`` seeds) prints its size, the valid table cells,
+the table build time (distance transform + ray casting, no cache) and the median milliseconds of a
+single-frame localization and of a histogram-filter step (motion + likelihood + normalisation) per fov.
+Targets on a 2-core CPU: build < 2 s for a ~10 x 10 m scene, localization and filter step < 50 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from flona.config import compose, to_dataclass
+from flona.localization import HistogramFilter, RayCaster, TableMatcher, build_table, floorplan_depths
+from flona.scenes import FurnitureConfig, LayoutConfig, floor_plan, generate_scene, map_frame_for
+from flona.scenes.layout import SIZE_CLASSES
+
+
+def median_ms(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(times))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--world", default="small", help="world preset whose layout settings are used")
+    parser.add_argument("--seeds", type=int, default=2, help="scenes per size class")
+    parser.add_argument("--fov", type=float, nargs="+", default=[45.0, 90.0], help="degrees")
+    parser.add_argument("--columns", type=int, default=40)
+    parser.add_argument("--repeats", type=int, default=20)
+    args = parser.parse_args()
+    world = compose("generate", [f"world={args.world}"]).world
+    layout = to_dataclass(LayoutConfig, world.layout, "world.layout")
+    furniture = to_dataclass(FurnitureConfig, world.furniture, "world.furniture")
+    rng = np.random.default_rng(0)
+    print(f"{'scene':<16} {'size m':>11} {'cells':>6} {'build s':>8} " +
+          " ".join(f"{f'single@{f:g}':>10} {f'filter@{f:g}':>10}" for f in args.fov) + "  (ms)")
+    for size_class in SIZE_CLASSES:
+        for seed in range(args.seeds):
+            scene = generate_scene(f"{size_class}_{seed}", size_class, seed, layout, furniture)
+            frame = map_frame_for(scene)
+            plan = floor_plan(scene, frame)
+            t = time.perf_counter()
+            table = build_table(plan, frame)
+            build = time.perf_counter() - t
+            caster = RayCaster(plan, frame, max_range=20.0)
+            fp = scene.layout.footprint
+            row = f"{scene.name:<16} {fp.width:5.1f}x{fp.height:<5.1f} {int(table.valid.sum()):>6} {build:>8.2f} "
+            for fov in args.fov:
+                matcher = TableMatcher(table, fov, args.columns)
+                pose = np.array([[rng.uniform(fp.x0 + 0.5, fp.x1 - 0.5), rng.uniform(fp.y0 + 0.5, fp.y1 - 0.5),
+                                  rng.uniform(-np.pi, np.pi)]])
+                depths = floorplan_depths(caster, pose, args.columns, fov)[0]
+                matcher.localize(depths)  # first call gathers the table windows for this fov
+                single = median_ms(lambda: matcher.localize(depths), args.repeats)
+                filt = HistogramFilter(matcher)
+                step = median_ms(lambda: filt.step(depths, (0.045, 0.0, 0.02)), args.repeats)
+                row += f"{single:>10.1f} {step:>10.1f} "
+            print(row)
+
+
+if __name__ == "__main__":
+    main()

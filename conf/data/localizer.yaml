@@ -1,0 +1,22 @@
+# Frames with floor-plan depth labels ray-cast from the true pose (flona.localization.LocalizerDataModule).
+_target_: flona.localization.LocalizerDataModule
+root: ${paths.data_dir}/${world.name}   # with no dataset here, train generates ${world} first
+image_size: 96             # frames centre-cropped to a square and resized to image_size^2
+batch_size: 32
+num_workers: 2
+columns: ${oc.select:model.num_columns,40}
+fov: ${oc.select:world.camera.fov,45.0}  # degrees; only for scenes without scene.json (official data)
+d_min: ${oc.select:model.d_min,0.1}     # labels clipped to the depth bins' range
+d_max: ${oc.select:model.d_max,15.0}
+train_split: train
+val_split: test
+frame_stride: 1            # every n-th frame of each trajectory
+max_train_frames: null     # a seeded subset (null = all)
+max_val_frames: 512
+seed: ${seed}
+table_cache_dir: ${paths.data_dir}/ray_tables   # ray tables per scene (file names carry a map hash)
+table_cell: 0.1            # metres
+table_orientations: 36
+table_max_range: 10.0      # metres
+table_interior_only: false # true: skip cells outside the outer walls (F3Loc keeps every free cell)
+pin_memory: false

@@ -1,0 +1,15 @@
+"""The F3Loc-style localizer: floor-plan depth of image columns, ray-cast tables, matching and filtering."""
+
+from flona.localization.dataset import LocalizerDataModule, LocalizerFrames
+from flona.localization.depth import DepthBins, column_angles, floorplan_depths
+from flona.localization.filter import HistogramFilter, TableMatcher, relative_motion
+from flona.localization.metrics import pose_errors, recall, sequential_success
+from flona.localization.module import F3LocLocalizer
+from flona.localization.network import ColumnDepthNet
+from flona.localization.raycast import RayCaster
+from flona.localization.table import RayTable, build_table, load_or_build_table
+
+__all__ = ["ColumnDepthNet", "DepthBins", "F3LocLocalizer", "HistogramFilter", "LocalizerDataModule",
+           "LocalizerFrames", "RayCaster", "RayTable", "TableMatcher", "build_table", "column_angles",
+           "floorplan_depths", "load_or_build_table", "pose_errors", "recall", "relative_motion",
+           "sequential_success"]

@@ -1,0 +1,141 @@
+"""Training data of the localizer: single frames with floor-plan depth labels computed on the fly.
+
+Each sample is a dict: ``image`` (3, S, S) float32 (``prepare_image(square="crop")``), ``depth`` (N,)
+float32 metres (floor-plan depth of N columns from the ground-truth pose), ``pose`` (3,) float32
+[x, y, yaw] (metres, radians; yaw = atan2(hy - y, hx - x)), ``fov`` () float32 degrees, ``scene`` str.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from flona.data.episodes import trajectory_yaws
+from flona.data.reader import DatasetError, FloNaDataset
+from flona.data.transforms import prepare_image
+from flona.localization.depth import floorplan_depths
+from flona.localization.raycast import RayCaster
+from flona.localization.table import RayTable, load_or_build_table
+
+
+class LocalizerFrames(Dataset):
+    """Frames of the ``split`` scenes of the dataset at ``root`` (every ``frame_stride``-th frame, in an order
+    drawn with ``seed``; the first ``max_frames`` of them when set). ``fov``: horizontal fov in degrees used
+    where a scene has no metadata (the official data); generated scenes use their camera's fov (square
+    frames, so horizontal = vertical)."""
+
+    def __init__(self, root: str | Path, split: str = "train", image_size: int = 224, columns: int = 40,
+                 fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0, frame_stride: int = 1,
+                 max_frames: int | None = None, seed: int = 0):
+        if frame_stride < 1:
+            raise ValueError(f"frame_stride must be at least 1, got {frame_stride}")
+        self.reader = FloNaDataset(root)
+        self.split, self.image_size, self.columns = split, int(image_size), int(columns)
+        self.d_min, self.d_max = float(d_min), float(d_max)
+        self.fovs: dict[str, float] = {}
+        index, poses = [], []
+        for entry in self.reader.scenes(split):
+            self.fovs[entry.name] = self._scene_fov(entry.name, fov)
+            for k in self.reader.trajectory_ids(entry.name):
+                traj = self.reader.trajectory(entry.name, k)
+                frames = np.arange(0, len(traj), frame_stride)
+                index += [(entry.name, k, int(i)) for i in frames]
+                poses.append(np.column_stack([traj[frames, :2], trajectory_yaws(traj)[frames]]))
+        if not index:
+            raise DatasetError(f"no {split} frames in {root}")
+        # a fixed random order, so that any prefix (validation localizes the first frames) spans the scenes
+        keep = np.random.default_rng(seed).permutation(len(index))[:max_frames]
+        self.poses = np.concatenate(poses).astype(np.float32)[keep]  # (M, 3)
+        self.index = [index[i] for i in keep]
+        self._casters: dict[str, RayCaster] = {}
+
+    def _scene_fov(self, name: str, fallback: float | None) -> float:
+        meta = self.reader.scene_meta(name)
+        if meta is not None and "camera" in meta:
+            return float(meta["camera"]["fov"])
+        if fallback is None:
+            raise ValueError(f"scene {name} has no camera metadata: set the localizer data's fov (degrees)")
+        return float(fallback)
+
+    def caster(self, name: str) -> RayCaster:
+        """The ray caster of scene ``name`` (built once per process), reaching d_max at the image edges."""
+        if name not in self._casters:
+            reach = self.d_max / np.cos(np.radians(self.fovs[name]) / 2) + 0.1
+            self._casters[name] = RayCaster(self.reader.floor_plan(name), self.reader.map_frame(name), reach)
+        return self._casters[name]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> dict:
+        name, k, frame = self.index[i]
+        pose = self.poses[i]
+        image = prepare_image(self.reader.frame(name, k, frame), self.image_size, square="crop")
+        depth = floorplan_depths(self.caster(name), pose[None].astype(np.float64), self.columns, self.fovs[name],
+                                 self.d_min, self.d_max)[0]
+        return {"image": torch.from_numpy(image), "depth": torch.from_numpy(depth), "pose": torch.from_numpy(pose),
+                "fov": torch.tensor(self.fovs[name], dtype=torch.float32), "scene": name}
+
+
+class LocalizerDataModule(L.LightningDataModule):
+    """Train frames from ``train_split``, validation frames from ``val_split`` (at most ``max_val_frames``,
+    fixed by ``seed``); ``ray_table(name)`` gives the scene's ray table (cached in ``table_cache_dir``
+    when set; ``table_interior_only`` skips cells outside the building) for the localizer's validation
+    recall."""
+
+    def __init__(self, root: str | Path, image_size: int = 224, batch_size: int = 32, num_workers: int = 2,
+                 columns: int = 40, fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0,
+                 train_split: str = "train", val_split: str = "test", frame_stride: int = 1,
+                 max_train_frames: int | None = None, max_val_frames: int | None = 512, seed: int = 0,
+                 table_cache_dir: str | Path | None = None, table_cell: float = 0.1, table_orientations: int = 36,
+                 table_max_range: float = 10.0, table_interior_only: bool = False, pin_memory: bool = False):
+        super().__init__()
+        self.save_hyperparameters()
+        self.train_set: LocalizerFrames | None = None
+        self.val_set: LocalizerFrames | None = None
+        self._tables: dict[str, RayTable] = {}
+
+    def _frames(self, split: str, max_frames: int | None) -> LocalizerFrames:
+        h = self.hparams
+        return LocalizerFrames(h.root, split, h.image_size, h.columns, h.fov, h.d_min, h.d_max, h.frame_stride,
+                               max_frames, h.seed)
+
+    def setup(self, stage: str | None = None) -> None:
+        if stage in (None, "fit") and self.train_set is None:
+            self.train_set = self._frames(self.hparams.train_split, self.hparams.max_train_frames)
+        if stage in (None, "fit", "validate") and self.val_set is None:
+            self.val_set = self._frames(self.hparams.val_split, self.hparams.max_val_frames)
+
+    def _epoch(self) -> int:
+        return int(self.trainer.current_epoch) if self.trainer is not None else 0
+
+    def _loader(self, dataset: Dataset, shuffle: bool) -> DataLoader:
+        h = self.hparams
+        # seeded per epoch, so loaders rebuilt every epoch still draw a new order (and runs repeat)
+        generator = torch.Generator().manual_seed(int(h.seed) * 100_003 + self._epoch()) if shuffle else None
+        return DataLoader(dataset, batch_size=h.batch_size, shuffle=shuffle, generator=generator,
+                          num_workers=h.num_workers, pin_memory=h.pin_memory,
+                          persistent_workers=h.num_workers > 0)
+
+    def train_dataloader(self) -> DataLoader:
+        self.setup("fit")
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        self.setup("validate")
+        return self._loader(self.val_set, shuffle=False)
+
+    def ray_table(self, name: str) -> RayTable:
+        """The ray table of scene ``name`` (built once, then read from the cache dir)."""
+        if name not in self._tables:
+            h = self.hparams
+            reader = self.val_set.reader if self.val_set is not None else FloNaDataset(h.root)
+            self._tables[name] = load_or_build_table(reader.floor_plan(name), reader.map_frame(name),
+                                                     h.table_cache_dir, name, h.table_cell,
+                                                     h.table_orientations, h.table_max_range,
+                                                     interior_only=h.table_interior_only)
+        return self._tables[name]

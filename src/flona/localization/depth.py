@@ -1,0 +1,70 @@
+"""Floor-plan depth of image columns: the depth bins, their expectation and the labels.
+
+Camera convention (checked against pybullet renders in the tests): the camera looks along ``yaw``;
+image column ``u`` of ``N`` equal columns sees the world angle ``yaw + atan((N/2 - u - 0.5) / f)``
+with ``f = (N/2) / tan(hfov/2)``, i.e. the left of the image is counter-clockwise of the heading
+(positive angles, the world's math frame). Square frames have hfov = the camera's vertical fov.
+The floor-plan depth of a column is the ray-cast distance to the floor-plan wall along its angle
+times the cosine of the angle (planar depth, furniture ignored).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from flona.localization.raycast import RayCaster
+
+
+def column_angles(num_columns: int, fov: float) -> np.ndarray:
+    """(N,) float64 radians of the column centres relative to the heading, left (positive) to right.
+
+    ``fov``: horizontal field of view in degrees.
+    """
+    if num_columns < 1:
+        raise ValueError(f"num_columns must be positive, got {num_columns}")
+    if not 0 < fov < 180:
+        raise ValueError(f"fov must lie in (0, 180) degrees, got {fov}")
+    half = num_columns / 2
+    focal = half / np.tan(np.radians(fov) / 2)
+    return np.arctan((half - np.arange(num_columns) - 0.5) / focal)
+
+
+class DepthBins:
+    """``num_bins`` depth bins uniform in d^exponent on [d_min, d_max] metres (F3Loc: 128, -0.2, 0.1-15 m)."""
+
+    def __init__(self, num_bins: int = 128, d_min: float = 0.1, d_max: float = 15.0, exponent: float = -0.2):
+        if num_bins < 2:
+            raise ValueError(f"num_bins must be at least 2, got {num_bins}")
+        if not 0 < d_min < d_max:
+            raise ValueError(f"need 0 < d_min < d_max, got d_min={d_min}, d_max={d_max}")
+        if exponent == 0:
+            raise ValueError("exponent must be non-zero")
+        self.d_min, self.d_max, self.exponent = float(d_min), float(d_max), float(exponent)
+        u = np.linspace(d_min ** exponent, d_max ** exponent, num_bins)
+        self.centres = (u ** (1.0 / exponent)).astype(np.float32)  # (K,) metres, increasing
+
+    def __len__(self) -> int:
+        return len(self.centres)
+
+    def expectation(self, logits: torch.Tensor) -> torch.Tensor:
+        """(..., K) logits -> (...) expected depth in metres under their softmax."""
+        if logits.shape[-1] != len(self):
+            raise ValueError(f"expected {len(self)} bins in the last dimension, got shape {tuple(logits.shape)}")
+        centres = torch.as_tensor(self.centres, dtype=logits.dtype, device=logits.device)
+        return torch.softmax(logits, dim=-1) @ centres
+
+
+def floorplan_depths(caster: RayCaster, poses: np.ndarray, num_columns: int, fov: float,
+                     d_min: float = 0.1, d_max: float = 15.0) -> np.ndarray:
+    """Floor-plan depth labels (P, N) float32 metres, clipped to [d_min, d_max], of ``poses`` (P, 3)
+    [x, y, yaw] (metres, radians) for ``num_columns`` columns of a camera with horizontal ``fov`` degrees.
+
+    The caster's ``max_range`` should be at least ``d_max / cos(fov / 2)`` so the edge columns reach d_max.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 3:
+        raise ValueError(f"poses must be (P, 3) [x, y, yaw], got shape {poses.shape}")
+    rel = column_angles(num_columns, fov)
+    distances = caster.cast(poses[:, :2], poses[:, 2:3] + rel[None, :])
+    return np.clip(distances * np.cos(rel)[None, :], d_min, d_max).astype(np.float32)

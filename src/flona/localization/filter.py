@@ -1,0 +1,207 @@
+"""Pose from predicted column depths: single-frame matching against a ray table, and a histogram filter.
+
+Matching (F3Loc): the N column depths become rays (distance = depth / cos(column angle)), linearly
+interpolated at angles 10 degrees apart across the field of view (as many as it covers, or a given odd
+number); every cell x orientation of the table scores likelihood exp(-L1 / temperature), L1 = the sum of
+absolute ray differences in metres; the pose is the argmax (0.1 m, 10 degrees).
+
+Filtering: a histogram over (cell, orientation); each step shifts it by the odometry (in the robot frame
+of the previous pose) with Gaussian motion noise, multiplies it by the frame's likelihood and normalises.
+The belief is kept as log probabilities.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from flona.localization.depth import column_angles
+from flona.localization.table import RayTable
+
+_TRUNCATE = 3.0  # motion kernels are cut at this many standard deviations
+
+
+class TableMatcher:
+    """Scores observed column depths against every (cell, orientation) of one ray table.
+
+    ``fov``: horizontal field of view of the frames, degrees; ``num_columns``: columns per frame;
+    ``ray_spacing``: degrees between rays (a multiple of the table's orientation step); ``num_rays``:
+    an odd number of rays, or None for as many as the field of view covers; ``temperature``: lambda of
+    exp(-L1 / lambda), metres.
+    """
+
+    def __init__(self, table: RayTable, fov: float, num_columns: int = 40, ray_spacing: float = 10.0,
+                 num_rays: int | None = None, temperature: float = 40.0):
+        step = 360.0 / table.n_orientations
+        ratio = ray_spacing / step
+        if ray_spacing <= 0 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"ray_spacing ({ray_spacing} deg) must be a positive multiple of the table's "
+                             f"orientation step ({step} deg)")
+        if not temperature > 0:
+            raise ValueError(f"temperature must be positive, got {temperature}")
+        covered = int(np.floor(fov / 2 / ray_spacing + 1e-9))
+        if num_rays is None:
+            num_rays = 2 * covered + 1
+        if num_rays < 1 or num_rays % 2 == 0:
+            raise ValueError(f"num_rays must be a positive odd number, got {num_rays}")
+        half = num_rays // 2
+        if half > covered:
+            raise ValueError(f"{num_rays} rays {ray_spacing} deg apart span {2 * half * ray_spacing} deg, "
+                             f"more than the field of view ({fov} deg) covers")
+        self.table = table
+        self.fov, self.num_columns, self.temperature = float(fov), int(num_columns), float(temperature)
+        steps = np.arange(-half, half + 1)
+        self.offsets = tuple(int(i) for i in steps * int(round(ratio)))  # table index steps, ccw positive
+        self.ray_angles = np.radians(steps * ray_spacing)  # (V,) relative to the heading
+        cols = column_angles(num_columns, fov)  # decreasing: left to right
+        self._cos = np.cos(cols)
+        ascending = np.argsort(cols)
+        eye = np.eye(num_columns)
+        # (V, N) linear interpolation in angle (clamped at the outermost column centres)
+        self._interp = np.stack([np.interp(self.ray_angles, cols[ascending], eye[j][ascending])
+                                 for j in range(num_columns)], axis=1)
+
+    def rays_from_depths(self, depths: np.ndarray) -> np.ndarray:
+        """(..., N) column depths, metres -> (..., V) ray distances at ``ray_angles``, metres."""
+        depths = np.asarray(depths, dtype=np.float64)
+        if depths.shape[-1] != self.num_columns:
+            raise ValueError(f"expected {self.num_columns} column depths, got shape {depths.shape}")
+        if not np.isfinite(depths).all():
+            raise ValueError("column depths contain NaN or inf")
+        return (depths / self._cos) @ self._interp.T
+
+    def log_likelihood(self, depths: np.ndarray) -> np.ndarray:
+        """(N,) column depths, metres -> (Gy, Gx, O) float32 log-likelihood -L1 / temperature
+        (-inf in skipped cells)."""
+        if np.ndim(depths) != 1:
+            raise ValueError(f"expected the (N,) column depths of one frame, got shape {np.shape(depths)}")
+        rays = np.minimum(self.rays_from_depths(depths), self.table.max_range).astype(np.float32)
+        flat, windows = self.table.windows(self.offsets)  # (V, C, O)
+        l1, diff = np.zeros(windows.shape[1:], np.float32), np.empty(windows.shape[1:], np.float32)
+        for k, ray in enumerate(rays):  # contiguous in-place passes: far faster than a sum over a short axis
+            np.subtract(windows[k], ray, out=diff)
+            np.abs(diff, out=diff)
+            l1 += diff
+        gy, gx, n_orient = self.table.shape
+        out = np.full((gy * gx, n_orient), -np.inf, dtype=np.float32)
+        out[flat] = l1 * np.float32(-1.0 / self.temperature)
+        return out.reshape(gy, gx, n_orient)
+
+    def localize(self, depths: np.ndarray) -> np.ndarray:
+        """(N,) column depths -> (3,) most likely pose [x, y, yaw] (metres, radians)."""
+        return argmax_pose(self.table, self.log_likelihood(depths))
+
+
+def relative_motion(previous: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """Odometry (3,) [dx, dy, dtheta] from pose ``previous`` to ``current`` ([x, y, yaw] each): metres
+    along / left of the previous heading (R(-yaw) @ (p - p_prev)), radians wrapped to [-pi, pi)."""
+    previous, current = np.asarray(previous, dtype=np.float64), np.asarray(current, dtype=np.float64)
+    if previous.shape != (3,) or current.shape != (3,):
+        raise ValueError(f"poses must be (3,) [x, y, yaw], got {previous.shape} and {current.shape}")
+    c, s = np.cos(previous[2]), np.sin(previous[2])
+    dx, dy = current[:2] - previous[:2]
+    dtheta = (current[2] - previous[2] + np.pi) % (2 * np.pi) - np.pi
+    return np.array([c * dx + s * dy, -s * dx + c * dy, dtheta])
+
+
+def argmax_pose(table: RayTable, scores: np.ndarray) -> np.ndarray:
+    """(3,) pose [x, y, yaw] of the largest entry of a (Gy, Gx, O) score volume on ``table``."""
+    r, c, o = np.unravel_index(int(np.argmax(scores)), scores.shape)
+    return table.pose_of(r, c, o)
+
+
+def _gaussian_taps(offsets: np.ndarray, shift: float, sigma: float) -> np.ndarray:
+    """float32 correlation taps at integer ``offsets`` that move mass by ``shift`` cells with Gaussian
+    spread ``sigma`` cells (sum 1): out[i] = sum_j taps[j] * in[i + offsets[j]]."""
+    logw = -0.5 * ((offsets + shift) / sigma) ** 2
+    w = np.exp(logw - logw.max())
+    return (w / w.sum()).astype(np.float32)
+
+
+class HistogramFilter:
+    """Bayes filter over the (cell, orientation) histogram of ``matcher``'s table.
+
+    ``sigma_xy`` metres and ``sigma_theta`` radians: standard deviations of the Gaussian motion noise.
+    """
+
+    def __init__(self, matcher: TableMatcher, sigma_xy: float = 0.1, sigma_theta: float = 0.1):
+        if not (sigma_xy > 0 and sigma_theta > 0):
+            raise ValueError(f"motion noise must be positive, got sigma_xy={sigma_xy}, sigma_theta={sigma_theta}")
+        self.matcher = matcher
+        self.table = matcher.table
+        self.sigma_xy, self.sigma_theta = float(sigma_xy), float(sigma_theta)
+        self._valid = self.table.valid
+        self.reset()
+
+    def reset(self) -> None:
+        """Uniform belief over the valid cells and all orientations."""
+        n_valid = int(self._valid.sum())
+        if n_valid == 0:
+            raise ValueError("the ray table has no valid cells")
+        uniform = -np.log(n_valid * self.table.n_orientations)
+        self.log_belief = np.broadcast_to(np.where(self._valid[:, :, None], uniform, -np.inf),
+                                          self.table.shape).astype(np.float32)
+
+    def predict(self, odometry) -> None:
+        """Motion update by ``odometry`` (dx, dy, dtheta): metres along / left of the previous heading and
+        radians counter-clockwise, with Gaussian noise."""
+        dx, dy, dtheta = (float(v) for v in odometry)
+        if not np.isfinite([dx, dy, dtheta]).all():
+            raise ValueError(f"odometry must be finite, got {odometry}")
+        t, n = self.table, self.table.n_orientations
+        top = self.log_belief.max()
+        planes = np.ascontiguousarray(np.exp(self.log_belief - top, dtype=np.float32).transpose(2, 0, 1))
+        theta = np.arange(n) * t.orientation_step  # (O, Gy, Gx) planes: max 1
+        shift_x = (np.cos(theta) * dx - np.sin(theta) * dy) / t.cell  # cells along columns, per orientation
+        shift_y = (np.sin(theta) * dx + np.cos(theta) * dy) / t.cell  # cells along rows
+        sigma = self.sigma_xy / t.cell
+        half = int(np.ceil(max(np.abs(shift_x).max(), np.abs(shift_y).max()) + _TRUNCATE * sigma))
+        offsets = np.arange(-half, half + 1, dtype=np.float64)
+        moved = np.empty_like(planes)
+        for o in range(n):  # OpenCV's separable correlation: zero outside the grid (mass may leave it)
+            cv2.sepFilter2D(planes[o], -1, _gaussian_taps(offsets, shift_x[o], sigma),
+                            _gaussian_taps(offsets, shift_y[o], sigma), dst=moved[o], borderType=cv2.BORDER_CONSTANT)
+        shift_o = (dtheta / t.orientation_step + n / 2) % n - n / 2
+        sigma_o = self.sigma_theta / t.orientation_step
+        half_o = min(int(np.ceil(abs(shift_o) + _TRUNCATE * sigma_o)), n // 2)
+        taps = _gaussian_taps(np.arange(-half_o, half_o + 1, dtype=np.float64), shift_o, sigma_o)
+        flat = moved.reshape(n, -1)
+        wrapped = np.concatenate([flat[n - half_o:], flat, flat[:half_o]])  # orientations are circular
+        turned = cv2.sepFilter2D(wrapped, -1, np.ones(1, np.float32), taps)[half_o:half_o + n]
+        belief = np.ascontiguousarray(turned.reshape(n, *t.shape[:2]).transpose(1, 2, 0))
+        belief[~self._valid] = 0.0
+        total = float(belief.sum(dtype=np.float64))
+        if not total > 0:  # all mass moved off the grid: start over from uniform
+            self.reset()
+            return
+        with np.errstate(divide="ignore"):
+            np.log(belief, out=belief)
+        belief += top - np.log(total)  # normalised
+        self.log_belief = belief
+
+    def update(self, log_likelihood: np.ndarray) -> None:
+        """Measurement update by a (Gy, Gx, O) log-likelihood volume."""
+        if log_likelihood.shape != self.log_belief.shape:
+            raise ValueError(f"log-likelihood shape {log_likelihood.shape} does not match the belief "
+                             f"{self.log_belief.shape}")
+        self.log_belief = self.log_belief + log_likelihood.astype(np.float32, copy=False)
+        self._normalise()
+
+    def step(self, depths: np.ndarray, odometry=None) -> np.ndarray:
+        """Predict by ``odometry`` (skipped when None, e.g. at the first frame), update by the column
+        ``depths`` (N,) metres; returns the most likely pose (3,) [x, y, yaw]."""
+        if odometry is not None:
+            self.predict(odometry)
+        self.update(self.matcher.log_likelihood(depths))
+        return self.estimate()
+
+    def estimate(self) -> np.ndarray:
+        """(3,) most likely pose [x, y, yaw] under the current belief."""
+        return argmax_pose(self.table, self.log_belief)
+
+    def _normalise(self) -> None:
+        top = self.log_belief.max()
+        if not np.isfinite(top):  # all mass lost (moved off the grid): start over from uniform
+            self.reset()
+            return
+        self.log_belief -= np.float32(top + np.log(np.exp(self.log_belief - top).sum(dtype=np.float64)))

@@ -1,0 +1,147 @@
+"""The F3Loc-style localizer as a LightningModule: trains the column-depth network and localizes frames.
+
+Batches (from ``LocalizerDataModule``): ``image`` (B, 3, S, S) float32 normalised frames, ``depth`` (B, N)
+float32 floor-plan depth labels in metres, ``pose`` (B, 3) [x, y, yaw] (metres, radians), ``scene`` (B,)
+scene names, ``fov`` (B,) horizontal fov in degrees.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import lightning as L
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from flona.localization.depth import DepthBins
+from flona.localization.filter import HistogramFilter, TableMatcher
+from flona.localization.metrics import recall
+from flona.localization.network import ColumnDepthNet
+from flona.localization.table import RayTable
+
+
+class F3LocLocalizer(L.LightningModule):
+    """Column-depth network + loss L1 + ``cosine_weight`` x (1 - cosine similarity) + table matching.
+
+    Network: ``backbone`` ... ``dropout`` (see ``ColumnDepthNet``); depth bins: ``num_bins`` uniform in
+    d^``bin_exponent`` on [``d_min``, ``d_max``] metres; optimiser: Adam(``lr``, ``weight_decay``);
+    matching: ``fov`` (degrees, used when a batch or call gives none), ``ray_spacing`` (degrees),
+    ``num_rays`` (None: as many as the fov covers), ``temperature`` (lambda of exp(-L1 / lambda));
+    validation localizes up to ``val_localize_frames`` frames per epoch (0 disables the recall metrics).
+    """
+
+    def __init__(self, backbone: str = "resnet50", pretrained: bool = False, features_only: bool = True,
+                 feature_index: int = -1, num_columns: int = 40, num_bins: int = 128, d_min: float = 0.1,
+                 d_max: float = 15.0, bin_exponent: float = -0.2, embed_dim: int = 128, num_heads: int = 8,
+                 dropout: float = 0.0, lr: float = 1e-3, weight_decay: float = 0.0, cosine_weight: float = 20.0,
+                 fov: float = 45.0, ray_spacing: float = 10.0, num_rays: int | None = None,
+                 temperature: float = 40.0, val_localize_frames: int = 256):
+        super().__init__()
+        self.save_hyperparameters()
+        self.net = ColumnDepthNet(backbone, pretrained, features_only, feature_index, num_columns, num_bins,
+                                  embed_dim, num_heads, dropout)
+        self.bins = DepthBins(num_bins, d_min, d_max, bin_exponent)
+        self._val_pred: list[np.ndarray] = []
+        self._val_gt: list[np.ndarray] = []
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, S, S) -> (B, N, K) depth-bin logits."""
+        return self.net(images)
+
+    def predict_depth(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, S, S) -> (B, N) expected floor-plan depth per column, metres (in the current mode)."""
+        return self.bins.expectation(self.net(images))
+
+    def depth_loss(self, pred: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Loss terms of (B, N) predicted and target depths (metres)."""
+        if pred.shape != target.shape:
+            raise ValueError(f"predicted depths {tuple(pred.shape)} and labels {tuple(target.shape)} differ")
+        l1 = (pred - target).abs().mean()
+        cosine = F.cosine_similarity(pred, target, dim=-1).mean()
+        return {"loss": l1 + self.hparams.cosine_weight * (1 - cosine), "depth_l1": l1, "cosine": cosine}
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        terms = self.depth_loss(self.predict_depth(batch["image"]), batch["depth"])
+        for name, value in terms.items():
+            self.log(f"train/{name}", value, prog_bar=name == "loss", batch_size=len(batch["depth"]))
+        return terms["loss"]
+
+    def on_validation_epoch_start(self) -> None:
+        self._val_pred, self._val_gt = [], []
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        pred = self.predict_depth(batch["image"])  # Lightning runs validation in eval mode, without grad
+        terms = self.depth_loss(pred, batch["depth"])
+        for name, value in terms.items():
+            self.log(f"val/{name}", value, prog_bar=name == "depth_l1", batch_size=len(pred), sync_dist=True)
+        tables = self._table_source()
+        room = self.hparams.val_localize_frames - sum(len(p) for p in self._val_pred)
+        if tables is None or room <= 0:
+            return
+        n = min(room, len(pred))
+        fovs = self._fovs(batch.get("fov"), len(pred))
+        depths = pred[:n].float().cpu().numpy()
+        poses = [self.matcher(tables(batch["scene"][i]), fovs[i]).localize(depths[i]) for i in range(n)]
+        self._val_pred.append(np.stack(poses))
+        self._val_gt.append(batch["pose"][:n].double().cpu().numpy())
+
+    def on_validation_epoch_end(self) -> None:
+        if not self._val_pred:
+            return
+        scores = recall(np.concatenate(self._val_pred), np.concatenate(self._val_gt))
+        for name, value in scores.items():
+            self.log(f"val/{name}", value, sync_dist=True)
+        self._val_pred, self._val_gt = [], []
+
+    def configure_optimizers(self):
+        return torch.optim.Adam(self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+
+    def localize(self, images: torch.Tensor, tables: RayTable | Sequence[RayTable],
+                 fov: float | Sequence[float] | None = None) -> np.ndarray:
+        """Single-frame poses (B, 3) [x, y, yaw] of frames (B, 3, S, S) on their scenes' ray tables (one
+        table for all or one per frame); ``fov`` degrees per frame or for all (default: the config's).
+        The network runs in eval mode without gradients; its previous mode is restored afterwards."""
+        depths = self.predict_depths_eval(images).float().cpu().numpy()
+        tables = [tables] * len(depths) if isinstance(tables, RayTable) else list(tables)
+        if len(tables) != len(depths):
+            raise ValueError(f"got {len(tables)} tables for {len(depths)} frames")
+        fovs = self._fovs(fov, len(depths))
+        return np.stack([self.matcher(t, f).localize(d) for t, f, d in zip(tables, fovs, depths)])
+
+    def predict_depths_eval(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, S, S) -> (B, N) metres, with the network in eval mode and no gradients (mode restored)."""
+        was_training = self.net.training
+        self.net.eval()
+        try:
+            with torch.no_grad():
+                return self.predict_depth(images.to(self.device))
+        finally:
+            self.net.train(was_training)
+
+    def matcher(self, table: RayTable, fov: float | None = None) -> TableMatcher:
+        """A matcher of this model's column depths against ``table`` (``fov`` degrees, default the config's)."""
+        h = self.hparams
+        return TableMatcher(table, h.fov if fov is None else fov, h.num_columns, h.ray_spacing, h.num_rays,
+                            h.temperature)
+
+    def histogram_filter(self, table: RayTable, fov: float | None = None, sigma_xy: float = 0.1,
+                         sigma_theta: float = 0.1) -> HistogramFilter:
+        """A sequential filter on ``table`` for this model's depths: feed it ``predict_depths_eval`` rows."""
+        return HistogramFilter(self.matcher(table, fov), sigma_xy, sigma_theta)
+
+    def _fovs(self, fov, n: int) -> list[float]:
+        if fov is None:
+            return [float(self.hparams.fov)] * n
+        if isinstance(fov, torch.Tensor):
+            fov = fov.detach().cpu().numpy()
+        values = np.broadcast_to(np.asarray(fov, dtype=np.float64), (n,))
+        return [float(v) for v in values]
+
+    def _table_source(self):
+        """The datamodule's ``ray_table(scene_name)`` when training with one that provides it."""
+        try:
+            datamodule = getattr(self.trainer, "datamodule", None)
+        except RuntimeError:  # not attached to a trainer
+            return None
+        return getattr(datamodule, "ray_table", None)

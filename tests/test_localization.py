@@ -1,0 +1,269 @@
+import lightning as L
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from flona.localization import (ColumnDepthNet, DepthBins, F3LocLocalizer, HistogramFilter, LocalizerDataModule,
+                                LocalizerFrames, RayCaster, TableMatcher, build_table, column_angles,
+                                floorplan_depths, load_or_build_table, pose_errors, recall, relative_motion,
+                                sequential_success)
+from flona.map_frame import MapFrame
+
+
+def box_room(side_px=600, wall_px=100):
+    """A square room centred on the origin: free inside [wall_px, side_px - wall_px) pixels, 1 cm / px."""
+    fp = np.zeros((side_px, side_px), np.uint8)
+    fp[wall_px:side_px - wall_px, wall_px:side_px - wall_px] = 255
+    return fp, MapFrame(side_px, side_px)
+
+
+def asymmetric_room():
+    """An 7 x 6 m room with a notch, a pillar and a corner block (no symmetry)."""
+    fp, frame = box_room(800, 0)
+    fp[:] = 0
+    fp[100:700, 50:750] = 255  # x in [-3.5, 3.5], y in [-3, 3]
+    fp[100:350, 500:750] = 0
+    fp[450:520, 200:260] = 0
+    fp[600:700, 50:120] = 0
+    return fp, frame
+
+
+def test_ray_casting_matches_hand_computed_distances():
+    fp = np.zeros((500, 700), np.uint8)
+    fp[100:400, 100:600] = 255  # walls at x = -2.5 / 2.5 m and y = -1.5 / 1.5 m
+    caster = RayCaster(fp, MapFrame(500, 700), max_range=10.0)
+    origins = np.array([[0.0, 0.0], [1.0, 0.5], [-2.0, -1.0]])
+    angles = np.radians([0, 90, 180, 270, 45])
+    d = caster.cast(origins, angles)
+    diag = lambda dx, dy: np.hypot(min(dx, dy), min(dx, dy))  # 45 deg: the nearer of the two walls
+    expected = np.array([[2.5, 1.5, 2.5, 1.5, diag(2.5, 1.5)],
+                         [1.5, 1.0, 3.5, 2.0, diag(1.5, 1.0)],
+                         [4.5, 2.5, 0.5, 0.5, diag(4.5, 2.5)]])
+    assert d.shape == (3, 5) and d.dtype == np.float32
+    assert np.abs(d - expected).max() < 0.011
+    assert caster.cast(np.array([[-3.0, 0.0]]), angles).max() == 0.0  # origin on a wall
+    short = RayCaster(fp, MapFrame(500, 700), max_range=1.0)
+    assert np.allclose(short.cast(origins[:1], angles), 1.0)  # truncated at the range
+    open_map = RayCaster(np.full((100, 100), 255, np.uint8), MapFrame(100, 100), max_range=5.0)
+    assert np.allclose(open_map.cast(np.zeros((1, 2)), angles), 5.0)  # leaving the map: max range
+    with pytest.raises(ValueError, match="finite"):
+        caster.cast(np.array([[np.nan, 0.0]]), angles)
+
+
+def test_table_is_symmetric_under_quarter_turns_in_a_square_room():
+    fp, frame = box_room()
+    table = build_table(fp, frame, cell=0.1, n_orientations=36, max_range=10.0)
+    r, c = table.nearest_cell(np.zeros(2))
+    assert np.allclose(table.cell_xy(r, c), 0.0)
+    fan = table.depths[r, c]
+    assert np.abs(np.roll(fan, 9) - fan).max() < 0.02  # a 90-degree turn = 9 index shifts
+    assert abs(fan[0] - 2.0) < 0.011 and abs(fan[4] - 2.0 / np.cos(np.radians(40))) < 0.02
+    assert not table.valid[0, 0] and np.isnan(table.depths[0, 0]).all()  # cells on walls are skipped
+    assert np.nanmax(table.depths) <= 10.0
+
+
+def test_table_cache_round_trip(tmp_path, monkeypatch):
+    fp, frame = box_room(300, 50)
+    first = load_or_build_table(fp, frame, tmp_path, "Room_0")
+    files = list(tmp_path.glob("Room_0_raytable_*.npy"))
+    assert len(files) == 1
+    import flona.localization.table as table_module
+    monkeypatch.setattr(table_module, "build_table", lambda *a, **k: pytest.fail("cached table rebuilt"))
+    again = load_or_build_table(fp, frame, tmp_path, "Room_0")
+    assert np.array_equal(first.depths, again.depths, equal_nan=True) and again.x0 == first.x0
+    monkeypatch.undo()
+    fp[100:120, 100:120] = 0  # a changed floor plan gets a new file
+    load_or_build_table(fp, frame, tmp_path, "Room_0")
+    assert len(list(tmp_path.glob("Room_0_raytable_*.npy"))) == 2
+
+
+def test_depth_bins_and_column_angles():
+    bins = DepthBins()
+    c = bins.centres
+    assert len(c) == 128 and np.isclose(c[0], 0.1) and np.isclose(c[-1], 15.0) and (np.diff(c) > 0).all()
+    assert np.allclose(np.diff(c.astype(np.float64) ** -0.2), (15.0 ** -0.2 - 0.1 ** -0.2) / 127, atol=1e-5)
+    logits = torch.full((2, 3, 128), -1e4)
+    logits[..., 17] = 0.0
+    assert torch.allclose(bins.expectation(logits), torch.tensor(float(c[17])))
+    a = column_angles(40, 90.0)
+    assert a[0] > 0 > a[-1] and np.allclose(a, -a[::-1]) and np.degrees(a[0]) < 45.0
+    assert np.isclose(np.tan(a[0]), (20 - 0.5) / 20)  # f = (N/2) / tan(hfov/2)
+
+
+def test_depth_labels_sign_convention_against_a_render():
+    """A red pillar left of the heading shows on the image's left, where the labels are short."""
+    from flona.scenes import Box, Part, Scene, floor_plan, map_frame_for
+    from flona.scenes.layout import Layout, Rect, Room
+    from flona.sim.camera import CameraConfig
+    from flona.sim.world import SimWorld
+
+    grey, red = (0.6, 0.6, 0.6, 1.0), (0.9, 0.05, 0.05, 1.0)
+    walls = [Box((0.0, 2.05, 1.3), (4.2, 0.1, 2.6)), Box((0.0, -2.05, 1.3), (4.2, 0.1, 2.6)),
+             Box((2.05, 0.0, 1.3), (0.1, 4.2, 2.6)), Box((-2.05, 0.0, 1.3), (0.1, 4.2, 2.6))]
+    parts = [Part("floor", "floor", grey, [Box((0.0, 0.0, -0.05), (4.2, 4.2, 0.1))]),
+             Part("walls", "wall", grey, walls),
+             Part("pillar", "wall", red, [Box((1.2, 0.8, 1.3), (0.3, 0.3, 2.6))])]
+    scene = Scene("Box_0", "small", 0, Layout(Rect(-2.1, -2.1, 2.1, 2.1), [Room(0, Rect(-2, -2, 2, 2))]), parts)
+    frame = map_frame_for(scene)
+    caster = RayCaster(floor_plan(scene, frame), frame, max_range=20.0)
+    camera = CameraConfig(fov=90.0, resolution=32)
+    with SimWorld(camera) as world:
+        world.load_scene(scene)
+        image = world.render(0.0, 0.0, 0.0).astype(int)
+    row = image[camera.resolution // 2]
+    red_cols = np.flatnonzero((row[:, 0] > 60) & (row[:, 0] > 2 * row[:, 1]) & (row[:, 0] > 2 * row[:, 2]))
+    depth = floorplan_depths(caster, np.zeros((1, 3)), camera.resolution, camera.fov)[0]
+    short_cols = np.flatnonzero(depth < 1.5)  # the pillar's face is ~1.05 m ahead, the far wall 1.95 m
+    assert len(red_cols) >= 3 and red_cols.max() < camera.resolution // 2
+    overlap = len(np.intersect1d(red_cols, short_cols)) / len(np.union1d(red_cols, short_cols))
+    assert overlap > 0.7, (red_cols, short_cols)
+
+
+def test_single_frame_localization_with_perfect_depths():
+    fp, frame = asymmetric_room()
+    table = build_table(fp, frame)
+    caster = RayCaster(fp, frame, max_range=20.0)
+    for fov in (45.0, 90.0):
+        matcher = TableMatcher(table, fov, num_columns=40)
+        assert len(matcher.offsets) == (5 if fov == 45 else 9)  # as many 10-degree rays as the fov covers
+        for pose in ([-2.5, -1.0, np.radians(30)], [1.0, 2.0, np.radians(-120)]):  # on the table's grid
+            depths = floorplan_depths(caster, np.array([pose]), 40, fov)[0]
+            est = matcher.localize(depths)
+            dist, dyaw = pose_errors(est[None], np.array([pose]))
+            assert dist[0] < 0.15 and dyaw[0] < 11  # flat walls: a neighbouring cell may tie
+            r, c = table.nearest_cell(np.array(pose[:2]))
+            o = round(pose[2] / table.orientation_step) % 36
+            table_rays = table.depths[r, c, [(o + k) % 36 for k in matcher.offsets]]
+            # rays interpolated from the columns match the table's (except across a depth edge)
+            assert np.median(np.abs(matcher.rays_from_depths(depths) - table_rays)) < 0.02
+    with pytest.raises(ValueError, match="field of view"):
+        TableMatcher(table, 45.0, num_rays=11)
+
+
+def test_histogram_filter_converges_with_perfect_depths():
+    fp, frame = asymmetric_room()
+    table = build_table(fp, frame)
+    caster = RayCaster(fp, frame, max_range=20.0)
+    filt = HistogramFilter(TableMatcher(table, 90.0, num_columns=40), sigma_xy=0.1, sigma_theta=0.1)
+    x, odometry, errors = np.array([-2.03, 0.02, 0.05]), (0.1, 0.01, 0.04), []
+    for step in range(25):
+        if step:
+            c, s = np.cos(x[2]), np.sin(x[2])
+            previous, x = x, x + [c * odometry[0] - s * odometry[1], s * odometry[0] + c * odometry[1], odometry[2]]
+            assert np.allclose(relative_motion(previous, x), odometry)
+        depths = floorplan_depths(caster, x[None], 40, 90.0)[0]
+        est = filt.step(depths, odometry if step else None)
+        errors.append(pose_errors(est[None], x[None]))
+    assert errors[-1][0][0] < 0.2 and errors[-1][1][0] < 10
+    belief = np.exp(filt.log_belief)
+    assert np.isclose(belief.sum(), 1.0) and np.isneginf(filt.log_belief[~table.valid]).all()
+
+
+def test_filter_motion_moves_mass_along_the_heading():
+    fp, frame = box_room()
+    table = build_table(fp, frame)
+    filt = HistogramFilter(TableMatcher(table, 90.0))
+    r, c = table.nearest_cell(np.array([-1.0, -1.0]))
+    for orientation, expected in ((0, [-0.5, -1.0]), (9, [-1.0, -0.5])):  # yaw 0 moves +x, 90 deg moves +y
+        filt.log_belief = np.full(table.shape, -np.inf)
+        filt.log_belief[r, c, orientation] = 0.0
+        filt.predict((0.5, 0.0, 0.0))
+        assert np.allclose(filt.estimate()[:2], expected)
+    filt.predict((0.0, 0.0, np.radians(30)))
+    assert np.isclose(filt.estimate()[2], np.radians(120))
+
+
+def test_recall_and_sequential_success():
+    gt = np.zeros((4, 3))
+    pred = np.array([[0.05, 0, 0], [0.3, 0, 0], [0.0, 0.8, np.radians(45)], [2.0, 0, 0]])
+    r = recall(pred, gt)
+    assert r == {"recall_0.1m": 25.0, "recall_0.5m": 50.0, "recall_1m": 75.0, "recall_1m_30deg": 50.0}
+    dist, dyaw = pose_errors(np.array([[0, 0, np.radians(170)]]), np.array([[3, 4, np.radians(-170)]]))
+    assert np.isclose(dist[0], 5.0) and np.isclose(dyaw[0], 20.0)
+    s = sequential_success(np.array([[3.0, 0.5, 0.2], [3.0, 2.0, 0.9]]), threshold=1.0)
+    assert np.allclose(s, [0.0, 50.0, 100.0])
+
+
+def tiny_model(**kw):
+    return F3LocLocalizer(backbone="test_resnet", num_columns=8, num_bins=16, embed_dim=32, num_heads=4,
+                          fov=90.0, **kw)
+
+
+def test_network_output_shapes():
+    torch.manual_seed(0)
+    images = torch.randn(2, 3, 64, 64)
+    net = ColumnDepthNet("test_resnet", num_columns=40, num_bins=128, embed_dim=32, num_heads=4)
+    assert net(images).shape == (2, 40, 128)
+    tokens = ColumnDepthNet("test_resnet", features_only=False, num_columns=12, num_bins=128, embed_dim=32,
+                            num_heads=4)
+    assert tokens(images).shape == (2, 12, 128)
+    with pytest.raises(ValueError, match="images"):
+        net(torch.randn(2, 64, 64))
+
+
+def synthetic_batches(n=2, batch=3, size=32, columns=8):
+    g = torch.Generator().manual_seed(0)
+    return [{"image": torch.randn(batch, 3, size, size, generator=g),
+             "depth": torch.rand(batch, columns, generator=g) * 3 + 0.5} for _ in range(n)]
+
+
+def test_training_step_runs_and_localize_restores_the_mode():
+    torch.manual_seed(0)
+    model = tiny_model()
+    trainer = L.Trainer(max_steps=2, accelerator="cpu", logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0)
+    batches = synthetic_batches(n=2)
+    trainer.fit(model, DataLoader(batches, batch_size=None))
+    assert np.isfinite(float(trainer.callback_metrics["train/loss"]))
+    table = build_table(*box_room(300, 50))
+    model.train()
+    images = batches[0]["image"]
+    poses = model.localize(images, table)
+    assert model.net.training and poses.shape == (len(images), 3)
+    single = model.localize(images[:1], [table])
+    assert np.allclose(single[0], poses[0])  # eval mode: independent of the batch size
+
+
+def test_dataset_yields_documented_shapes(micro_world):
+    frames = LocalizerFrames(micro_world, "train", image_size=32, columns=8, max_frames=20, seed=0)
+    sample = frames[0]
+    assert sample["image"].shape == (3, 32, 32) and sample["image"].dtype == torch.float32
+    assert sample["depth"].shape == (8,) and (sample["depth"] >= 0.1).all() and (sample["depth"] <= 15).all()
+    assert sample["pose"].shape == (3,) and isinstance(sample["scene"], str)
+    assert float(sample["fov"]) == frames.reader.scene_meta(sample["scene"])["camera"]["fov"]
+    assert len(frames) == 20
+    again = LocalizerFrames(micro_world, "train", image_size=32, columns=8, max_frames=20, seed=0)
+    assert again.index == frames.index  # seeded subset
+    dm = LocalizerDataModule(micro_world, image_size=32, batch_size=4, num_workers=0, columns=8,
+                             max_val_frames=8)
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["image"].shape == (4, 3, 32, 32) and batch["depth"].shape == (4, 8)
+    assert batch["pose"].shape == (4, 3) and len(batch["scene"]) == 4
+
+
+@pytest.mark.slow
+def test_fit_logs_depth_and_recall_on_the_micro_world(micro_world, tmp_path):
+    torch.manual_seed(0)
+    dm = LocalizerDataModule(micro_world, image_size=32, batch_size=4, num_workers=0, columns=8,
+                             max_train_frames=16, max_val_frames=8, table_cache_dir=tmp_path)
+    model = F3LocLocalizer(backbone="test_resnet", num_columns=8, num_bins=16, embed_dim=32, num_heads=4)
+    trainer = L.Trainer(max_epochs=1, accelerator="cpu", logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
+    trainer.fit(model, datamodule=dm)
+    metrics = trainer.callback_metrics
+    assert {"val/depth_l1", "val/recall_0.1m", "val/recall_1m_30deg"} <= set(metrics)
+    assert list(tmp_path.glob("*_raytable_*.npy"))
+
+
+def test_interior_only_tables_skip_cells_outside_the_outer_walls():
+    fp = np.full((400, 400), 255, np.uint8)
+    fp[100:300, 100:300] = 0
+    fp[110:290, 110:290] = 255  # a walled 1.8 m room inside free space
+    frame = MapFrame(400, 400)
+    everywhere, inside = build_table(fp, frame), build_table(fp, frame, interior_only=True)
+    rows, cols = np.nonzero(inside.valid)
+    assert np.abs(inside.cell_xy(rows, cols)).max() <= 0.9 and len(rows) >= 17 * 17
+    assert everywhere.valid.sum() == len(rows) + (40 * 40 - 20 * 20)  # plus the free cells outside
+    fp[190:210, 100:110] = 255  # an opening to the outside: no inside any more, every free cell is kept
+    assert build_table(fp, frame, interior_only=True).valid.sum() == build_table(fp, frame).valid.sum()
