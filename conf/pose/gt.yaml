@@ -1,0 +1,2 @@
+# The ground-truth pose.
+name: gt

@@ -1,0 +1,184 @@
+"""Agents for rollouts: batched planners from observations to world-frame waypoints.
+
+An agent's plan for an observation is a (N, 2) array of the next positions in world metres, in the
+frame of the observation's pose estimate (the rollout executes it relative to the robot).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Protocol
+
+import numpy as np
+import torch
+from scipy import ndimage
+
+from flona.data.transforms import prepare_image
+from flona.evaluation.rollout import Observation
+from flona.planning.grid import PlanningGrid, free_space
+from flona.planning.paths import plan_path, resample
+
+
+class Agent(Protocol):
+    context_size: int  # past frames wanted with each observation (Observation.recent_frames)
+    uses_images: bool  # whether frames are rendered for it at all
+
+    def plan(self, observations: list[Observation]) -> list[np.ndarray]:
+        """One (N, 2) world-metre plan per observation, in one call for the whole batch."""
+
+    def forget(self, key: int) -> None:
+        """The episode ``key`` has ended: drop what is kept for it."""
+
+
+class _FloorPlanGrid:
+    """A planning grid on a floor plan shrunk by the robot radius, with nearest-free-cell look-ups
+    restricted to the 4-connected region (what A* can reach without cutting corners) of a cell."""
+
+    def __init__(self, floor_plan: np.ndarray, frame, radius: float, cell: float):
+        self.grid = PlanningGrid.from_free_space(free_space(floor_plan, radius, frame.resolution), frame, cell)
+        self.labels, _ = ndimage.label(self.grid.free)
+        self._nearest: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _clip(self, xy: np.ndarray) -> tuple[int, int]:
+        rows, cols = self.grid.frame.world_to_index(xy)
+        h, w = self.grid.free.shape
+        return int(np.clip(rows // self.grid.factor, 0, h - 1)), int(np.clip(cols // self.grid.factor, 0, w - 1))
+
+    def snap(self, xy: np.ndarray, label: int) -> tuple[int, int]:
+        """The cell of region ``label`` (0: any free cell) nearest to ``xy``."""
+        if label not in self._nearest:
+            mask = self.labels == label if label else self.grid.free
+            _, (rows, cols) = ndimage.distance_transform_edt(~mask, return_indices=True)
+            self._nearest[label] = (rows, cols)
+        r, c = self._clip(xy)
+        rows, cols = self._nearest[label]
+        return int(rows[r, c]), int(cols[r, c])
+
+    def center(self, cell: tuple[int, int]) -> np.ndarray:
+        return self.grid.cell_centers(np.array([cell]))[0]
+
+
+class LocAStarAgent:
+    """Loc-A*: A* on the floor plan (walls only: it does not know the furniture) shrunk by the robot
+    radius, from the pose estimate to the goal, re-planned at every call. The path is resampled every
+    ``spacing`` metres and the next ``horizon`` points returned (the goal repeated when it is closer).
+
+    An estimate or goal off the free space is moved to the nearest free cell of the goal's region first
+    (a noisy pose may lie in a wall or outside the building); the path still starts at the estimate.
+    """
+
+    context_size = 0
+    uses_images = False
+
+    def __init__(self, robot_radius: float = 0.18, cell: float = 0.05, spacing: float = 0.045,
+                 horizon: int = 32, smooth: bool = True):
+        if robot_radius < 0 or cell <= 0 or spacing <= 0 or horizon < 1:
+            raise ValueError(f"LocAStarAgent: robot_radius >= 0, cell > 0, spacing > 0 and horizon >= 1 required, "
+                             f"got {robot_radius}, {cell}, {spacing}, {horizon}")
+        self.radius, self.cell, self.spacing, self.horizon, self.smooth = robot_radius, cell, spacing, horizon, smooth
+        self._grids: dict[str, _FloorPlanGrid] = {}
+
+    def _grid(self, obs: Observation) -> _FloorPlanGrid:
+        if obs.scene not in self._grids:
+            self._grids[obs.scene] = _FloorPlanGrid(obs.floor_plan, obs.map_frame, self.radius, self.cell)
+        return self._grids[obs.scene]
+
+    def path(self, obs: Observation) -> np.ndarray:
+        """(N, 2) metres from the estimate to the goal."""
+        g = self._grid(obs)
+        goal_cell = g.snap(obs.goal, 0)
+        start_cell = g.snap(obs.position, int(g.labels[goal_cell]))
+        start = obs.position if g.grid.to_cell(obs.position) == start_cell else g.center(start_cell)
+        goal = obs.goal if g.grid.to_cell(obs.goal) == goal_cell else g.center(goal_cell)
+        path = plan_path(g.grid, start, goal, smooth=self.smooth)
+        return np.concatenate([obs.position[None], path, obs.goal[None]])
+
+    def plan(self, observations: list[Observation]) -> list[np.ndarray]:
+        plans = []
+        for obs in observations:
+            points = resample(self.path(obs), self.spacing)[1: self.horizon + 1]
+            if len(points) == 0:
+                points = obs.goal[None]
+            pad = np.repeat(points[-1:], self.horizon - len(points), axis=0)
+            plans.append(np.concatenate([points, pad]))
+        return plans
+
+    def forget(self, key: int) -> None:
+        pass
+
+
+class FloDiffAgent:
+    """A FloDiff policy as an agent: builds the training batch contract from the observations and calls
+    ``policy.predict_action_chunk(batch, num_samples=...)``, which returns (B, H_p, 2) world metres.
+
+    Per episode it keeps the last ``context_size + 1`` prepared frames (oldest first; at the start of an
+    episode the oldest is repeated, as the training samples do); floor plans are prepared once per scene.
+    ``heading_point`` is ``look_ahead`` metres ahead of the estimate along its yaw (the data's look-at point).
+    """
+
+    uses_images = True
+
+    def __init__(self, policy, context_size: int = 3, image_size: int = 96, num_samples: int = 30,
+                 look_ahead: float = 0.27, device: torch.device | str | None = None):
+        if context_size < 0 or image_size < 16 or num_samples < 1:
+            raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16 and num_samples >= 1 required, "
+                             f"got {context_size}, {image_size}, {num_samples}")
+        self.policy, self.context_size, self.image_size = policy, context_size, image_size
+        self.num_samples, self.look_ahead = num_samples, look_ahead
+        self.device = torch.device(device) if device is not None else None
+        self._frames: dict[int, deque] = {}
+        self._plans: dict[str, torch.Tensor] = {}
+
+    def _device(self) -> torch.device:
+        if self.device is not None:
+            return self.device
+        params = next(iter(self.policy.parameters()), None) if hasattr(self.policy, "parameters") else None
+        return params.device if params is not None else torch.device("cpu")
+
+    def _context(self, obs: Observation) -> torch.Tensor:
+        if obs.image is None:
+            raise ValueError(f"FloDiffAgent needs the current frame, observation {obs.key} has none")
+        if obs.new_episode or obs.key not in self._frames:
+            self._frames[obs.key] = deque(maxlen=self.context_size + 1)
+        frames = self._frames[obs.key]
+        for image in [*obs.recent_frames, obs.image]:
+            frames.append(torch.from_numpy(prepare_image(image, self.image_size, square="crop")))
+        kept = list(frames)
+        return torch.stack([kept[0]] * (self.context_size + 1 - len(kept)) + kept)
+
+    def _floor_plan(self, obs: Observation) -> torch.Tensor:
+        if obs.scene not in self._plans:
+            self._plans[obs.scene] = torch.from_numpy(prepare_image(obs.floor_plan, self.image_size, square="pad"))
+        return self._plans[obs.scene]
+
+    def batch(self, observations: list[Observation]) -> dict[str, torch.Tensor]:
+        """The policy's input keys (shapes in common.md) on the CPU."""
+        position = torch.tensor(np.stack([o.position for o in observations]), dtype=torch.float32)
+        yaw = torch.tensor([o.yaw for o in observations], dtype=torch.float32)
+        ahead = torch.stack([torch.cos(yaw), torch.sin(yaw)], -1) * self.look_ahead
+        return {"obs_images": torch.stack([self._context(o) for o in observations]),
+                "floor_plan": torch.stack([self._floor_plan(o) for o in observations]),
+                "position": position, "yaw": yaw, "heading_point": position + ahead,
+                "goal": torch.tensor(np.stack([o.goal for o in observations]), dtype=torch.float32)}
+
+    def plan(self, observations: list[Observation]) -> list[np.ndarray]:
+        if not observations:
+            return []
+        device = self._device()
+        batch = {k: v.to(device) for k, v in self.batch(observations).items()}
+        was_training = getattr(self.policy, "training", False)
+        if hasattr(self.policy, "eval"):
+            self.policy.eval()
+        try:
+            with torch.no_grad():
+                chunk = self.policy.predict_action_chunk(batch, num_samples=self.num_samples)
+        finally:
+            if was_training:
+                self.policy.train()
+        if chunk.ndim != 3 or chunk.shape[0] != len(observations) or chunk.shape[2] != 2:
+            raise ValueError(f"predict_action_chunk returned shape {tuple(chunk.shape)}, "
+                             f"expected ({len(observations)}, H_p, 2)")
+        return list(chunk.detach().to("cpu", torch.float64).numpy())
+
+    def forget(self, key: int) -> None:
+        self._frames.pop(key, None)
