@@ -1,0 +1,15 @@
+# The default callbacks plus closed-loop rollouts every few epochs: callbacks=rollout
+defaults:
+  - default
+rollout:
+  _target_: flona.callbacks.RolloutEvaluation
+  root: ${data.root}
+  out_dir: ${run_dir}/rollouts
+  every_n_epochs: 5
+  max_episodes: 8          # a fixed subset of the test episodes, spread over the test scenes
+  num_samples: 4           # diffusion samples averaged per plan
+  batch_size: 8
+  protocol: ${rollout}
+  pose: ${pose}
+  plots: 4
+  seed: ${seed}

@@ -1,0 +1,16 @@
+# FloNaDataModule: random episode segments with resampled goals (train scenes), a fixed seeded set (test scenes).
+_target_: flona.data.datamodule.FloNaDataModule
+root: ${paths.data_dir}/${world.name}   # with no dataset here, train/evaluate generate ${world} first
+context_size: 3            # past frames besides the current one
+horizon: 32                # H_p predicted positions
+image_size: 96             # frames and floor plan resized to image_size^2
+goal_min_offset: null      # frames ahead of t; null = horizon
+goal_max_offset: null      # null = up to the end of the episode
+distance_unit: frames      # frames (the authors' label) | metres
+batch_size: 32
+num_workers: 2
+segments_per_episode: 8    # samples drawn from every training episode per epoch
+val_samples: 256
+train_split: train
+val_split: test
+seed: ${seed}

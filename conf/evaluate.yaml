@@ -1,0 +1,34 @@
+# python -m flona.evaluate +experiment=<name> [ckpt_path=...] [overrides]
+defaults:
+  - paths: default
+  - hydra: default
+  - world: small          # generated at data.root first when no dataset is there
+  - data: flona
+  - model: loc_flodiff    # only its group is used (experiments override it); the checkpoint carries the model
+  - logger: csv
+  - pose: gt
+  - rollout: paper
+  - _self_
+
+experiment: custom
+task: policy              # policy | localizer | none
+agent: flodiff            # flodiff | loc_astar
+seed: 0
+run_dir: null             # filled with the Hydra run dir
+ckpt_path: null           # the FloDiff (or localizer) checkpoint to evaluate
+generate:
+  seed: 0
+  workers: 2
+evaluation:
+  split: test
+  max_episodes: null      # null: every test episode (10 per test scene)
+  batch_size: 16          # episodes advanced in lockstep: one batched policy call per round
+  workers: 0              # simulation worker processes (0: in this process)
+  num_samples: 8          # diffusion samples averaged per plan (the authors' code: 30)
+  device: cpu             # cuda for the policy on a GPU
+  plots: 6                # the first k episodes drawn over their floor plans
+  resume: true            # keep episodes already written in run_dir
+  progress: true
+  loc_astar:              # the Loc-A* planner (on the floor plan, dilated by the robot radius)
+    robot_radius: 0.18
+    cell: 0.05

@@ -1,0 +1,4 @@
+# CSV and TensorBoard; add wandb with logger=all (or logger=wandb alone).
+defaults:
+  - csv
+  - tensorboard

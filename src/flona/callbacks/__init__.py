@@ -1,0 +1,5 @@
+"""Lightning callbacks."""
+
+from flona.callbacks.rollout import RolloutEvaluation
+
+__all__ = ["RolloutEvaluation"]

@@ -1,0 +1,75 @@
+"""``python -m flona.evaluate +experiment=<name> [ckpt_path=...]``: closed-loop rollouts on the test episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from flona.config import CONFIG_DIR, HYDRA_VERSION_BASE, to_dataclass
+from flona.runs import build_loggers, ensure_world, resolve_run_dir, silence_library_noise
+
+
+def make_agent(cfg: DictConfig):
+    """The agent of ``cfg.agent``: Loc-A* (no checkpoint) or FloDiff (``ckpt_path`` required)."""
+    from flona.evaluation.agents import FloDiffAgent, LocAStarAgent
+
+    ev = cfg.evaluation
+    if cfg.agent == "loc_astar":
+        return LocAStarAgent(**OmegaConf.to_container(ev.loc_astar), horizon=int(cfg.data.horizon),
+                             spacing=float(cfg.model.get("normalizer", {}).get("spacing", 0.045)))
+    if cfg.agent != "flodiff":
+        raise ValueError(f"agent must be 'flodiff' or 'loc_astar', got {cfg.agent!r}")
+    if not cfg.ckpt_path or not Path(cfg.ckpt_path).is_file():
+        raise ValueError(f"ckpt_path: a FloDiff checkpoint is needed to evaluate '{cfg.experiment}' "
+                         f"(got {cfg.ckpt_path!r}; train one with python -m flona.train +experiment={cfg.experiment})")
+    from flona.policies import FloDiffPolicy
+
+    policy = FloDiffPolicy.load_from_checkpoint(cfg.ckpt_path, map_location=ev.device)
+    return FloDiffAgent(policy, context_size=policy.hparams.context_size, image_size=policy.hparams.image_size,
+                        num_samples=int(ev.num_samples), device=ev.device)
+
+
+def evaluate(cfg: DictConfig) -> dict:
+    """Roll out the method of ``cfg`` on every test episode; writes DESIGN 1.4's files into the run dir."""
+    silence_library_noise()
+    run_dir = resolve_run_dir(cfg)
+    ds = ensure_world(cfg)
+    if cfg.task == "localizer":
+        from flona.localization.evaluation import evaluate_localizer_from_config
+
+        return evaluate_localizer_from_config(cfg, run_dir)
+    if cfg.pose.name == "localizer":
+        import flona.localization.pose_source  # noqa: F401  registers pose=localizer
+    from flona.evaluation.benchmark import load_benchmark
+    from flona.evaluation.pose_sources import make_pose_source
+    from flona.evaluation.protocol import RolloutProtocol
+    from flona.evaluation.results import markdown_table, scalars
+    from flona.evaluation.rollout import evaluate_episodes
+
+    ev = cfg.evaluation
+    protocol = to_dataclass(RolloutProtocol, cfg.rollout, "rollout")
+    bench = load_benchmark(ds, ev.split, ev.max_episodes)
+    agent, pose_source = make_agent(cfg), make_pose_source(cfg.pose)
+    print(f"evaluating {cfg.experiment} on {len(bench.episodes)} episodes of {len(bench.scenes)} {ev.split} scenes")
+    metrics = evaluate_episodes(agent, pose_source, bench.episodes, bench.scenes, protocol, run_dir, bench.camera,
+                                method=cfg.experiment, batch_size=int(ev.batch_size), workers=int(ev.workers),
+                                seed=int(cfg.seed), resume=bool(ev.resume), plots=int(ev.plots),
+                                progress=bool(ev.progress))
+    table = markdown_table(metrics)  # also in run_dir/metrics.md
+    for logger in build_loggers(cfg):
+        logger.log_metrics(scalars(metrics), step=0)
+        logger.save()
+    print(table)
+    print(f"run dir: {run_dir}")
+    return metrics
+
+
+@hydra.main(config_path=CONFIG_DIR, config_name="evaluate", version_base=HYDRA_VERSION_BASE)
+def main(cfg: DictConfig) -> None:
+    evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()

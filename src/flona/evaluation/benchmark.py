@@ -1,0 +1,62 @@
+"""The evaluation benchmark of a dataset: its fixed test episodes and what rollouts need of their scenes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from flona.data.reader import DatasetError, FloNaDataset
+from flona.evaluation.episode import EpisodeSpec
+from flona.evaluation.rollout import SceneAssets
+from flona.scenes import Scene
+from flona.sim.camera import CameraConfig
+
+
+@dataclass
+class Benchmark:
+    episodes: list[EpisodeSpec]
+    scenes: dict[str, SceneAssets]
+    camera: CameraConfig
+
+
+def load_benchmark(ds: FloNaDataset, split: str = "test", max_episodes: int | None = None,
+                   camera: CameraConfig | None = None) -> Benchmark:
+    """The fixed start/goal pairs of every ``split`` scene (``test_episodes.json``), in scene order.
+
+    ``max_episodes`` keeps a subset spread over the scenes (round robin). Rollouts need the scene geometry
+    that generated worlds keep in ``scene.json``; the official data has none, so it cannot be rolled out here.
+    """
+    per_scene, scenes, cameras = [], {}, set()
+    for entry in ds.scenes(split):
+        meta, pairs = ds.scene_meta(entry.name), ds.test_episodes(entry.name)
+        if meta is None or "scene" not in meta:
+            raise DatasetError(f"{entry.dir}: no scene.json with the scene geometry; rollouts need a generated "
+                               "world (python -m flona.generate)")
+        if not pairs:
+            raise DatasetError(f"{entry.dir}: no test_episodes.json with start/goal pairs")
+        scenes[entry.name] = SceneAssets(Scene.from_dict(meta["scene"]), ds.floor_plan(entry.name),
+                                         ds.trav_map(entry.name), ds.map_frame(entry.name))
+        cameras.add(tuple(sorted(meta["camera"].items())))
+        specs = []
+        for p in pairs:
+            expert = ds.trajectory(entry.name, p["traj"])[:, :2]
+            specs.append(EpisodeSpec(entry.name, int(p["traj"]), (*p["start"], float(p["start_yaw"])),
+                                     tuple(p["goal"]), float(p["shortest_path_length"]), expert_path=expert))
+        per_scene.append(specs)
+    if not per_scene:
+        raise DatasetError(f"no {split} scenes in {ds.root}")
+    if camera is None:
+        if len(cameras) != 1:
+            raise DatasetError(f"the {split} scenes were rendered with different cameras; pass one explicitly")
+        camera = CameraConfig(**dict(next(iter(cameras))))
+    episodes = [e for row in _round_robin(per_scene) for e in row]
+    if max_episodes is not None:
+        episodes = episodes[:max_episodes]
+    used = {e.scene for e in episodes}
+    return Benchmark(episodes, {k: v for k, v in scenes.items() if k in used}, camera)
+
+
+def _round_robin(lists: list[list]) -> list[list]:
+    """[[a0, a1], [b0]] -> [[a0, b0], [a1]]: the first k items cover as many scenes as possible."""
+    depth = max(len(x) for x in lists)
+    return [[x[i] for x in lists if i < len(x)] for i in range(depth)]
+

@@ -1,0 +1,74 @@
+"""``python -m flona.report DIR [DIR ...]``: gather evaluation runs (or a whole multirun) into one table.
+
+Every ``metrics.json`` under the given folders becomes a row: the method, the overrides that set its run
+apart (from Hydra's ``.hydra/overrides.yaml``, e.g. ``pose.noise_std=0.3`` of a pose-noise sweep), the
+number of episodes, SR and SPL at one (tau_d, tau_c) cell (the paper's headline: 0.3 m, 50 collisions)
+and the mean collisions of successful episodes there. ``--out FILE`` also writes the Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import yaml
+
+from flona.io import atomic_write_text
+
+COMMON = ("+experiment=", "ckpt_path=", "data.root=", "hydra.", "evaluation.progress", "pose.checkpoint=")
+
+
+def _overrides(run_dir: Path) -> str:
+    path = run_dir / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return ""
+    items = yaml.safe_load(path.read_text()) or []
+    return " ".join(o for o in items if not o.startswith(COMMON))
+
+
+def gather(dirs: list[Path], tau_d: str = "0.3", tau_c: str = "50") -> list[dict]:
+    rows = []
+    for d in dirs:
+        for path in sorted(Path(d).rglob("metrics.json")):
+            m = json.loads(path.read_text())
+            if tau_d not in m.get("sr", {}) or tau_c not in m["sr"][tau_d]:
+                raise ValueError(f"{path}: no SR at tau_d={tau_d}, tau_c={tau_c}")
+            rows.append({"run": str(path.parent), "method": m["method"], "settings": _overrides(path.parent),
+                         "episodes": m["episodes"], "sr": m["sr"][tau_d][tau_c], "spl": m["spl"][tau_d][tau_c],
+                         "collisions": m["mean_collisions"].get(tau_c)})
+    return rows
+
+
+def table(rows: list[dict], tau_d: str, tau_c: str) -> str:
+    lines = [f"| method | settings | episodes | SR % | SPL % | collisions |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        coll = "-" if r["collisions"] is None else f"{r['collisions']:.2f}"
+        lines.append(f"| {r['method']} | {r['settings'] or '-'} | {r['episodes']} | {r['sr']:.1f} | "
+                     f"{r['spl']:.1f} | {coll} |")
+    return f"SR and SPL at tau_d = {tau_d} m, tau_c = {tau_c}; collisions: mean of successful episodes\n\n" + \
+        "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m flona.report", description=__doc__.splitlines()[0])
+    parser.add_argument("dirs", nargs="+", type=Path, help="evaluation run dirs or multirun dirs")
+    parser.add_argument("--tau-d", default="0.3")
+    parser.add_argument("--tau-c", default="50")
+    parser.add_argument("--out", type=Path, default=None, help="also write the Markdown table here")
+    args = parser.parse_args(argv)
+    missing = [d for d in args.dirs if not d.is_dir()]
+    if missing:
+        parser.error(f"not a directory: {', '.join(map(str, missing))}")
+    rows = gather(args.dirs, args.tau_d, args.tau_c)
+    if not rows:
+        parser.error(f"no metrics.json under {', '.join(map(str, args.dirs))}")
+    text = table(rows, args.tau_d, args.tau_c)
+    if args.out:
+        atomic_write_text(args.out, text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,73 @@
+"""What every run (train, evaluate) sets up the same way: run dir, dataset, loggers, callbacks, quiet logs."""
+
+from __future__ import annotations
+
+import logging
+import os
+import warnings
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from flona.data.reader import DatasetError, FloNaDataset
+
+
+def silence_library_noise() -> None:
+    """Tips and warnings users cannot act on (FACTS 6)."""
+    for pattern in (".*LeafSpec.*", ".*does not have many workers.*", ".*log_every_n_steps.*",
+                    ".*TracerWarning.*", ".*`isinstance\\(treespec, LeafSpec\\)`.*", ".*Your `IterableDataset` has `__len__`.*",
+                    ".*Checkpoint directory .* exists and is not empty.*", ".*srun.*", ".*Total length of .*"):
+        warnings.filterwarnings("ignore", message=pattern)
+    for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
+        logging.getLogger(name).addFilter(lambda r: "tip" not in r.getMessage().lower()
+                                          and "litlogger" not in r.getMessage().lower())
+
+
+def resolve_run_dir(cfg: DictConfig) -> Path:
+    """``cfg.run_dir``, or the Hydra run dir when started from the command line; created and stored in cfg."""
+    run_dir = cfg.get("run_dir")
+    if run_dir is None:
+        from hydra.core.hydra_config import HydraConfig
+
+        if not HydraConfig.initialized():
+            raise ValueError("run_dir is not set: pass run_dir=<dir> when not running through the command line")
+        run_dir = HydraConfig.get().runtime.output_dir
+    with open_dict(cfg):
+        cfg.run_dir = str(run_dir)
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
+    return Path(run_dir)
+
+
+def ensure_world(cfg: DictConfig) -> FloNaDataset:
+    """The dataset at ``data.root``; with none there, generate ``cfg.world`` there first (the embedded default)."""
+    from flona.data.generation import generate_world
+
+    root = Path(cfg.data.root)
+    try:
+        return FloNaDataset(root)
+    except DatasetError:
+        if root.exists() and any(p for p in root.iterdir() if p.name != "world.json" and not p.name.startswith(".")) \
+                and not (root / "world.json").is_file():
+            raise
+    print(f"no dataset at {root}: generating world '{cfg.world.name}' there first")
+    gen = cfg.get("generate", {})
+    generate_world(root, cfg.world, seed=gen.get("seed", 0), workers=gen.get("workers", 2))
+    return FloNaDataset(root)
+
+
+def build_loggers(cfg: DictConfig) -> list:
+    """The loggers named in ``cfg.logger``, each given the resolved config."""
+    if "wandb" in (cfg.get("logger") or {}):  # keep wandb's files in the run dir, not in ~/.cache
+        for var in ("WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR", "WANDB_DIR"):
+            os.environ.setdefault(var, str(Path(cfg.run_dir) / "wandb"))
+        os.environ.setdefault("WANDB_SILENT", "true")
+    loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+    params = OmegaConf.to_container(cfg, resolve=True)
+    for lg in loggers:
+        lg.log_hyperparams(params)
+    return loggers
+
+
+def build_callbacks(cfg: DictConfig) -> list:
+    return [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
