@@ -32,3 +32,12 @@ evaluation:
   loc_astar:              # the Loc-A* planner (on the floor plan, dilated by the robot radius)
     robot_radius: 0.18
     cell: 0.05
+localization:            # +experiment=f3loc: the localizer's offline evaluation
+  split: test
+  frames_per_scene: 64    # single-frame recall
+  sequence_length: 100    # histogram-filter steps per sequence
+  num_sequences: 32
+  sequence_stride: 2      # frames between filter steps
+  temperature: null       # likelihood exp(-L1 / temperature); null: the checkpoint's (F3Loc: 40)
+  batch_size: 32
+  device: null            # null: evaluation.device

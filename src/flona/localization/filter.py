@@ -142,6 +142,24 @@ class HistogramFilter:
         self.log_belief = np.broadcast_to(np.where(self._valid[:, :, None], uniform, -np.inf),
                                           self.table.shape).astype(np.float32)
 
+    def reset_around(self, pose, sigma_xy: float, sigma_theta: float) -> None:
+        """Belief a Gaussian around ``pose`` (3,) [x, y, yaw] (metres, radians) with standard deviations
+        ``sigma_xy`` metres and ``sigma_theta`` radians, over the valid cells and all orientations."""
+        x, y, yaw = (float(v) for v in pose)
+        if not np.isfinite([x, y, yaw]).all():
+            raise ValueError(f"pose must be finite, got {pose}")
+        if not (sigma_xy > 0 and sigma_theta > 0):
+            raise ValueError(f"spread must be positive, got sigma_xy={sigma_xy}, sigma_theta={sigma_theta}")
+        t = self.table
+        gy, gx, n = t.shape
+        xy = t.cell_xy(*np.meshgrid(np.arange(gy), np.arange(gx), indexing="ij"))  # (Gy, Gx, 2)
+        d2 = ((xy[..., 0] - x) ** 2 + (xy[..., 1] - y) ** 2) / sigma_xy ** 2
+        dtheta = (np.arange(n) * t.orientation_step - yaw + np.pi) % (2 * np.pi) - np.pi
+        log_belief = -0.5 * (d2[:, :, None] + (dtheta / sigma_theta)[None, None, :] ** 2)
+        log_belief[~self._valid] = -np.inf
+        self.log_belief = log_belief.astype(np.float32)
+        self._normalise()
+
     def predict(self, odometry) -> None:
         """Motion update by ``odometry`` (dx, dy, dtheta): metres along / left of the previous heading and
         radians counter-clockwise, with Gaussian noise."""

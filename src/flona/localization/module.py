@@ -119,16 +119,17 @@ class F3LocLocalizer(L.LightningModule):
         finally:
             self.net.train(was_training)
 
-    def matcher(self, table: RayTable, fov: float | None = None) -> TableMatcher:
-        """A matcher of this model's column depths against ``table`` (``fov`` degrees, default the config's)."""
+    def matcher(self, table: RayTable, fov: float | None = None, temperature: float | None = None) -> TableMatcher:
+        """A matcher of this model's column depths against ``table`` (``fov`` degrees and likelihood
+        ``temperature`` metres, defaults the config's)."""
         h = self.hparams
         return TableMatcher(table, h.fov if fov is None else fov, h.num_columns, h.ray_spacing, h.num_rays,
-                            h.temperature)
+                            h.temperature if temperature is None else temperature)
 
     def histogram_filter(self, table: RayTable, fov: float | None = None, sigma_xy: float = 0.1,
-                         sigma_theta: float = 0.1) -> HistogramFilter:
+                         sigma_theta: float = 0.1, temperature: float | None = None) -> HistogramFilter:
         """A sequential filter on ``table`` for this model's depths: feed it ``predict_depths_eval`` rows."""
-        return HistogramFilter(self.matcher(table, fov), sigma_xy, sigma_theta)
+        return HistogramFilter(self.matcher(table, fov, temperature), sigma_xy, sigma_theta)
 
     def _fovs(self, fov, n: int) -> list[float]:
         if fov is None:

@@ -1,0 +1,292 @@
+"""Offline evaluation of a trained localizer on the frames of a dataset's test scenes (F3Loc's protocol).
+
+- Single-frame recall at 0.1 / 0.5 / 1 m and at 1 m & 30 degrees: ``frames_per_scene`` seeded frames per
+  scene, each localized alone on its scene's ray table; the same recall for a pose drawn uniformly over the
+  floor (the table's valid cells inside the outer walls, any orientation): the chance level.
+- Sequential success at 1 m per step: ``num_sequences`` windows of ``sequence_length`` steps
+  (``sequence_stride`` frames apart), drawn uniformly among all such windows of the test trajectories, each
+  filtered from a uniform belief with the odometry of the ground-truth poses (F3Loc reports the value
+  after 100 steps). Steps are 2 frames (about 0.09 m) apart by default: at single-frame steps (0.045 m)
+  F3Loc's motion noise (0.1 m, 0.1 rad per step) outweighs the evidence of its soft likelihood
+  (exp(-L1 / 40 m)): in a check with exact depths on the small world, 1 of 4 sequences of 100 single-frame
+  steps ended within 1 m, 4 of 4 at 2-frame steps (or at single-frame steps with a temperature of 4 m).
+
+Outputs in ``out_dir``: ``localization_metrics.json``, ``localization.md`` (the table next to F3Loc's
+published numbers, also printed) and ``localization_sequential.png``. The dataset need not be the one the
+localizer was trained on (the camera-height study evaluates a 1.7 m localizer on the 0.85 m test scenes).
+"""
+
+from __future__ import annotations
+
+import io
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from flona.data.episodes import trajectory_yaws
+from flona.data.reader import DatasetError, FloNaDataset
+from flona.data.transforms import prepare_images
+from flona.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
+from flona.localization.depth import floorplan_depths
+from flona.localization.filter import relative_motion
+from flona.localization.metrics import pose_errors, recall, sequential_success
+from flona.localization.raycast import RayCaster
+from flona.localization.table import RayTable, interior_mask
+
+# F3Loc (CVPR 2024), Gibson(f), monocular: single-frame recall in %, sequential success at 1 m after 100 steps.
+PUBLISHED_F3LOC = {"recall_0.1m": 4.7, "recall_0.5m": 28.6, "recall_1m": 36.6, "recall_1m_30deg": 35.1,
+                   "sequential_1m_step_100": 89.0}
+RECALL_KEYS = ("recall_0.1m", "recall_0.5m", "recall_1m", "recall_1m_30deg")
+SEQUENTIAL_THRESHOLD = 1.0  # metres
+FRAME_SPACING = 0.045  # metres between trajectory frames (FloNa data), for the table's caption only
+
+
+@dataclass(frozen=True)
+class LocalizationEvalConfig:
+    """The optional ``localization`` node of an evaluate config (keyword arguments of ``evaluate_localizer``)."""
+
+    split: str = "test"
+    frames_per_scene: int = 64
+    sequence_length: int = 100
+    num_sequences: int = 32
+    sequence_stride: int = 2
+    temperature: float | None = None
+    batch_size: int = 32
+    device: str | None = None  # None: ``evaluation.device`` of the config when it has one, else cpu
+
+
+@dataclass
+class _Scene:
+    name: str
+    fov: float
+    table: RayTable
+    caster: RayCaster
+    floor_cells: np.ndarray  # (M,) flat indices of valid table cells inside the outer walls
+
+
+def _predict(loc: TrainedLocalizer, images: list[np.ndarray], size: int, batch_size: int) -> np.ndarray:
+    """(N, num_columns) float64 metres: the network's column depths of uint8 frames, in eval mode."""
+    out = [loc.model.predict_depths_eval(prepare_images(images[i:i + batch_size], size, square="crop"))
+           for i in range(0, len(images), batch_size)]
+    return torch.cat(out).double().cpu().numpy()
+
+
+def _floor_cells(table: RayTable, floor_plan: np.ndarray, frame) -> np.ndarray:
+    rows, cols = np.nonzero(table.valid)
+    prow, pcol = frame.world_to_index(table.cell_xy(rows, cols))
+    inside = interior_mask(floor_plan)[np.clip(prow, 0, frame.height - 1), np.clip(pcol, 0, frame.width - 1)]
+    flat = np.ravel_multi_index((rows, cols), table.valid.shape)
+    return flat[inside] if inside.any() else flat
+
+
+def _scene(reader: FloNaDataset, name: str, loc: TrainedLocalizer, table_spec: TableSpec, cache_dir,
+           fov: float | None) -> _Scene:
+    meta = reader.scene_meta(name) or {}
+    scene_fov = meta.get("camera", {}).get("fov", fov if fov is not None else loc.model.hparams.fov)
+    floor_plan, frame = reader.floor_plan(name), reader.map_frame(name)
+    table = table_spec.table(floor_plan, frame, cache_dir, name)
+    h = loc.model.hparams
+    reach = h.d_max / np.cos(np.radians(scene_fov) / 2) + 0.1
+    return _Scene(name, float(scene_fov), table, RayCaster(floor_plan, frame, reach),
+                  _floor_cells(table, floor_plan, frame))
+
+
+def _poses(reader: FloNaDataset, name: str, k: int) -> np.ndarray:
+    traj = reader.trajectory(name, k)
+    return np.column_stack([traj[:, :2], trajectory_yaws(traj)])  # (T, 3)
+
+
+def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, rng) -> dict:
+    """Predicted, random-floor and true poses (N, 3) and the depth L1 of seeded frames of every scene."""
+    pred, chance, truth, l1 = [], [], [], []
+    for sc in scenes:
+        index = [(k, i) for k in reader.trajectory_ids(sc.name) for i in range(len(reader.trajectory(sc.name, k)))]
+        chosen = [index[j] for j in sorted(rng.choice(len(index), min(frames_per_scene, len(index)), replace=False))]
+        poses = {k: _poses(reader, sc.name, k) for k in {k for k, _ in chosen}}
+        gt = np.stack([poses[k][i] for k, i in chosen])
+        depths = _predict(loc, [reader.frame(sc.name, k, i) for k, i in chosen], size, batch_size)
+        h = loc.model.hparams
+        labels = floorplan_depths(sc.caster, gt, h.num_columns, sc.fov, h.d_min, h.d_max)
+        matcher = loc.model.matcher(sc.table, sc.fov)
+        pred.append(np.stack([matcher.localize(d) for d in depths]))
+        cells = np.unravel_index(rng.choice(sc.floor_cells, len(chosen)), sc.table.valid.shape)
+        chance.append(sc.table.pose_of(*cells, rng.integers(0, sc.table.n_orientations, len(chosen))))
+        truth.append(gt)
+        l1.append(np.abs(depths - labels).mean(axis=1))
+    return {"pred": np.concatenate(pred), "chance": np.concatenate(chance), "gt": np.concatenate(truth),
+            "depth_l1": float(np.concatenate(l1).mean())}
+
+
+def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, temperature, rng) -> np.ndarray:
+    """(S, length) position errors (metres) of filtered windows drawn uniformly (without replacement) among
+    all windows of the scenes' trajectories."""
+    span = (length - 1) * stride + 1
+    lengths = [(sc, k, len(reader.trajectory(sc.name, k))) for sc in scenes for k in reader.trajectory_ids(sc.name)]
+    windows = np.array([max(n - span + 1, 0) for _, _, n in lengths])
+    if windows.sum() == 0:
+        raise ValueError(f"no trajectory has the {span} frames a sequence of {length} steps {stride} frames "
+                         f"apart needs (the longest has {max(n for _, _, n in lengths)}): lower sequence_length "
+                         f"or sequence_stride")
+    bounds = np.cumsum(windows)
+    errors = []
+    for w in np.sort(rng.choice(bounds[-1], min(count, int(bounds[-1])), replace=False)):
+        j = int(np.searchsorted(bounds, w, side="right"))
+        sc, k, _ = lengths[j]
+        start = int(w - (bounds[j] - windows[j]))
+        poses = _poses(reader, sc.name, k)
+        steps = np.arange(start, start + span, stride)
+        depths = _predict(loc, [reader.frame(sc.name, k, int(i)) for i in steps], size, batch_size)
+        filt = loc.model.histogram_filter(sc.table, sc.fov, temperature=temperature)  # F3Loc's motion noise
+        errs = []
+        for t, i in enumerate(steps):
+            odometry = relative_motion(poses[steps[t - 1]], poses[i]) if t else None
+            est = filt.step(depths[t], odometry)
+            errs.append(float(np.hypot(*(est[:2] - poses[i, :2]))))
+        errors.append(errs)
+    return np.asarray(errors)
+
+
+def _fmt(value: float | None) -> str:
+    return "–" if value is None else f"{value:.1f}"
+
+
+def markdown_table(metrics: dict) -> str:
+    """The paper-shaped table of a ``localization_metrics.json`` dict, next to F3Loc's published numbers."""
+    seq = metrics["sequential"]
+    step = seq["steps"]
+    rows = [("this localizer", metrics["single_frame"], seq["success"][-1]),
+            ("uniform random pose on the floor", metrics["random_floor"], None),
+            ("F3Loc, Gibson(f), monocular (published)", PUBLISHED_F3LOC, PUBLISHED_F3LOC["sequential_1m_step_100"])]
+    lines = [f"## Localization: {metrics['root']} ({metrics['split']} scenes)", "",
+             "| method | R@0.1 m | R@0.5 m | R@1 m | R@1 m, 30° | "
+             f"sequential success @1 m (step {step}; F3Loc: 100) |",
+             "|---|---|---|---|---|---|"]
+    for label, rec, final in rows:
+        lines.append(f"| {label} | " + " | ".join(_fmt(rec[k]) for k in RECALL_KEYS) + f" | {_fmt(final)} |")
+    lines += ["", f"Recall in % of {metrics['frames']} frames ({metrics['frames_per_scene']} per scene at most, "
+              f"{len(metrics['scenes'])} scenes), each localized alone; mean column-depth error "
+              f"{metrics['depth_l1_m']:.3f} m. Sequential: % of {seq['sequences']} sequences of {step} steps "
+              f"({seq['stride']} frame(s) apart, about {seq['stride'] * FRAME_SPACING:.3f} m per step) within "
+              f"{seq['threshold_m']:g} m, filtered from a uniform belief with ground-truth odometry (likelihood "
+              f"exp(-L1 / {metrics['temperature']:g} m)). "
+              f"Checkpoint: {metrics['checkpoint']}. F3Loc's numbers are on Gibson, not on this dataset."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_sequential(success: np.ndarray, out: str | Path) -> Path:
+    """PNG of sequential success (%) against the step, with F3Loc's published value at step 100."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot(np.arange(1, len(success) + 1), success, color="tab:blue", label="this localizer")
+    ax.plot([100], [PUBLISHED_F3LOC["sequential_1m_step_100"]], "*", color="tab:orange", ms=12,
+            label="F3Loc, Gibson (published)")
+    ax.set_xlabel("step")
+    ax.set_ylabel(f"success @{SEQUENTIAL_THRESHOLD:g} m [%]")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write_bytes(out, buf.getvalue())
+    return Path(out)
+
+
+def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Path, out_dir: str | Path,
+                       split: str = "test",
+                       frames_per_scene: int = 64, sequence_length: int = 100, num_sequences: int = 32,
+                       sequence_stride: int = 2, fov: float | None = None, image_size: int | None = None,
+                       cache_dir: str | Path | None = None, table: TableSpec | None = None,
+                       temperature: float | None = None, batch_size: int = 32, device: str = "cpu",
+                       seed: int = 0) -> dict:
+    """Evaluate the localizer checkpoint ``ckpt_path`` (or a ``TrainedLocalizer`` already loaded) on the
+    ``split`` scenes of the dataset at ``root``; writes the outputs (module docstring) to ``out_dir`` and
+    returns the metrics dict.
+
+    ``fov`` degrees: for scenes without camera metadata (default: the checkpoint's); ``image_size``: network
+    input side (default: the checkpoint's training size); ``cache_dir``: ray-table cache; ``table``: table
+    settings (default: the checkpoint's training data's); ``temperature``: the filter's likelihood lambda
+    (metres, default the checkpoint's; single-frame argmax poses do not depend on it); ``seed`` fixes the
+    frames, the random poses and the sequences.
+    """
+    for name, value in (("frames_per_scene", frames_per_scene), ("sequence_length", sequence_length),
+                        ("num_sequences", num_sequences), ("sequence_stride", sequence_stride),
+                        ("batch_size", batch_size)):
+        if int(value) < 1:
+            raise ValueError(f"{name} must be at least 1, got {value}")
+    if temperature is not None and not float(temperature) > 0:
+        raise ValueError(f"temperature must be positive, got {temperature}")
+    if isinstance(ckpt_path, TrainedLocalizer):
+        loc, ckpt_path = ckpt_path, "(in memory)"
+        loc.model.to(device).eval()
+    else:
+        loc = load_localizer(ckpt_path, device, key="ckpt_path")
+    size = int(image_size) if image_size is not None else loc.image_size
+    if size is None:
+        raise ValueError("image_size must be given: the checkpoint does not record its training image size")
+    if loc.image_size is not None and size != loc.image_size:
+        warnings.warn(f"evaluating at image_size {size}, the localizer was trained at {loc.image_size}")
+    reader = FloNaDataset(root)
+    entries = reader.scenes(split)
+    if not entries:
+        raise DatasetError(f"no {split} scenes in {root}")
+    table_spec = table or loc.table
+    lam = float(loc.model.hparams.temperature if temperature is None else temperature)
+    scenes = [_scene(reader, e.name, loc, table_spec, cache_dir, fov) for e in entries]
+    rngs = [np.random.default_rng([int(seed), stream]) for stream in range(2)]
+    frames = _single_frames(reader, scenes, loc, size, int(frames_per_scene), int(batch_size), rngs[0])
+    errors = _sequences(reader, scenes, loc, size, int(sequence_length), int(num_sequences), int(sequence_stride),
+                        int(batch_size), lam, rngs[1])
+    success = sequential_success(errors, SEQUENTIAL_THRESHOLD)
+    dist, _ = pose_errors(frames["pred"], frames["gt"])
+    metrics = {
+        "checkpoint": str(ckpt_path), "root": str(root), "split": split, "scenes": [s.name for s in scenes],
+        "image_size": size, "frames": int(len(frames["gt"])), "frames_per_scene": int(frames_per_scene),
+        "seed": int(seed), "temperature": lam,
+        "table": {"cell": table_spec.cell, "orientations": table_spec.orientations,
+                  "max_range": table_spec.max_range, "interior_only": table_spec.interior_only},
+        "depth_l1_m": frames["depth_l1"], "median_position_error_m": float(np.median(dist)),
+        "single_frame": recall(frames["pred"], frames["gt"]),
+        "random_floor": recall(frames["chance"], frames["gt"]),
+        "sequential": {"threshold_m": SEQUENTIAL_THRESHOLD, "sequences": int(len(errors)),
+                       "steps": int(sequence_length), "stride": int(sequence_stride),
+                       "success": [float(v) for v in success], "final": float(success[-1])},
+        "published_f3loc": dict(PUBLISHED_F3LOC),
+    }
+    out_dir = Path(out_dir)
+    table_md = markdown_table(metrics)
+    atomic_write_json(out_dir / "localization_metrics.json", metrics)
+    atomic_write_text(out_dir / "localization.md", table_md)
+    plot_sequential(success, out_dir / "localization_sequential.png")
+    print(table_md)
+    return metrics
+
+
+def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
+    """``evaluate_localizer`` from a composed config: ``cfg.ckpt_path``, the dataset and table settings of
+    ``cfg.data`` (root, image_size, fov, table_cache_dir, table_*), ``cfg.seed``, and the optional
+    ``cfg.localization`` node (``LocalizationEvalConfig``'s keys); writes to ``run_dir``."""
+    from omegaconf import OmegaConf
+
+    from flona.config import to_dataclass
+
+    opts = to_dataclass(LocalizationEvalConfig, cfg.get("localization"), "localization")
+    data = OmegaConf.to_container(cfg.data, resolve=True)
+    device = opts.device or (cfg.get("evaluation") or {}).get("device", "cpu")
+    return evaluate_localizer(cfg.get("ckpt_path"), data["root"], run_dir, split=opts.split,
+                              frames_per_scene=opts.frames_per_scene, sequence_length=opts.sequence_length,
+                              num_sequences=opts.num_sequences, sequence_stride=opts.sequence_stride,
+                              fov=data.get("fov"), image_size=data.get("image_size"),
+                              cache_dir=data.get("table_cache_dir"), table=TableSpec.from_data_hparams(data),
+                              temperature=opts.temperature, batch_size=opts.batch_size, device=device,
+                              seed=int(cfg.get("seed", 0)))

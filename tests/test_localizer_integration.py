@@ -1,0 +1,248 @@
+import json
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+
+from flona.config import compose
+from flona.data.episodes import trajectory_yaws
+from flona.data.reader import FloNaDataset
+from flona.data.transforms import prepare_image
+from flona.evaluation.episode import EpisodeSpec
+from flona.evaluation.pose_sources import make_pose_source
+from flona.localization import F3LocLocalizer, LocalizerDataModule, RayCaster, floorplan_depths
+from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
+from flona.localization.evaluation import evaluate_localizer, evaluate_localizer_from_config
+from flona.localization.pose_source import LocalizerPose
+
+TINY_NET = dict(backbone="test_resnet", num_bins=16, embed_dim=32, num_heads=4)
+
+
+class PerfectDepth(F3LocLocalizer):
+    """A localizer whose 'network' returns the exact floor-plan depths of ``self.pose`` (set by the test)."""
+
+    def __init__(self, caster: RayCaster, fov: float):
+        super().__init__(num_columns=40, fov=fov, **TINY_NET)
+        self.caster, self.pose = caster, None
+
+    def predict_depths_eval(self, images):
+        depths = floorplan_depths(self.caster, self.pose[None], 40, self.hparams.fov)
+        return torch.from_numpy(depths).expand(len(images), -1)
+
+
+def tagged_frames(monkeypatch):
+    """Make every dataset frame unique: its top-left pixel carries (trajectory, frame index)."""
+    read = FloNaDataset.frame
+
+    def frame(self, name, k, i):
+        image = read(self, name, k, i).copy()
+        image[0, 0] = (k, i // 256, i % 256)
+        return image
+
+    monkeypatch.setattr(FloNaDataset, "frame", frame)
+
+
+class OracleDepth(F3LocLocalizer):
+    """The exact floor-plan depths of the (tagged) dataset frames it is shown, looked up by their pixels."""
+
+    def __init__(self, reader: FloNaDataset, name: str, size: int, fov: float):
+        super().__init__(num_columns=40, fov=fov, **TINY_NET)
+        caster = RayCaster(reader.floor_plan(name), reader.map_frame(name), 20.0)
+        self.depths = {}
+        for k in reader.trajectory_ids(name):
+            poses, _ = episode(reader, name, k)
+            for i, label in enumerate(floorplan_depths(caster, poses, 40, fov)):
+                self.depths[prepare_image(reader.frame(name, k, i), size).tobytes()] = label
+
+    def predict_depths_eval(self, images):
+        return torch.from_numpy(np.stack([self.depths[im.numpy().tobytes()] for im in images]))
+
+
+def first_test_scene(root):
+    reader = FloNaDataset(root)
+    return reader, reader.scenes("test")[0].name
+
+
+def episode(reader, name, k):
+    traj = reader.trajectory(name, k)
+    poses = np.column_stack([traj[:, :2], trajectory_yaws(traj)])
+    return poses, EpisodeSpec(name, k, tuple(poses[0]), tuple(traj[-1, :2]), 1.0)
+
+
+@pytest.fixture(scope="module")
+def perfect(micro_world):
+    reader, name = first_test_scene(micro_world)
+    stub = PerfectDepth(RayCaster(reader.floor_plan(name), reader.map_frame(name), 20.0), fov=45.0)
+    return reader, name, stub, TrainedLocalizer(stub, 32, TableSpec())
+
+
+def follow(source, stub, reader, name, k, every=4):
+    """Estimates along trajectory k (every ``every``-th frame): position errors (m), yaw errors (deg)."""
+    poses, spec = episode(reader, name, k)
+    source.reset(spec)
+    dist, dyaw = [], []
+    for i in range(0, len(poses), every):
+        stub.pose = poses[i]
+        x, y, yaw = source.estimate(*poses[i], reader.frame(name, k, i))
+        dist.append(np.hypot(x - poses[i, 0], y - poses[i, 1]))
+        dyaw.append(np.degrees(abs((yaw - poses[i, 2] + np.pi) % (2 * np.pi) - np.pi)))
+    return np.array(dist), np.array(dyaw)
+
+
+def test_filter_with_perfect_depths_tracks_the_true_pose(perfect, micro_world):
+    reader, name, stub, loaded = perfect
+    source = LocalizerPose(loaded, root=micro_world)
+    assert source.uses_images
+    for k in reader.trajectory_ids(name):
+        dist, dyaw = follow(source, stub, reader, name, k)
+        late = slice(len(dist) // 2, None)
+        assert dist[late].max() < 0.3 and dyaw[late].max() < 15, (k, dist, dyaw)
+    started = LocalizerPose(loaded, init="start", init_std=[0.3, 0.2], scenes={name: (reader.floor_plan(name),
+                                                                                     reader.map_frame(name))})
+    dist, _ = follow(started, stub, reader, name, 0)
+    assert dist.max() < 0.3
+
+
+def test_forks_in_lockstep_match_separate_runs(perfect, micro_world):
+    reader, name, stub, loaded = perfect
+    source = LocalizerPose(loaded, root=micro_world, odometry_noise=[0.05, 0.02], seed=3)
+    ids = reader.trajectory_ids(name)[:2]
+    alone = [follow(source.fork(), stub, reader, name, k, every=8)[0] for k in ids]
+    forks = [source.fork() for _ in ids]
+    runs = [episode(reader, name, k) for k in ids]
+    for f, (_, spec) in zip(forks, runs):
+        f.reset(spec)
+    steps = min(len(p) for p, _ in runs)
+    together = [[], []]
+    for i in range(0, steps, 8):  # interleaved estimates of two episodes
+        for j, (f, (poses, _)) in enumerate(zip(forks, runs)):
+            stub.pose = poses[i]
+            x, y, _ = f.estimate(*poses[i], reader.frame(name, ids[j], i))
+            together[j].append(np.hypot(x - poses[i, 0], y - poses[i, 1]))
+    for j in range(2):
+        assert np.allclose(together[j], alone[j][:len(together[j])])
+    assert forks[0].localizer is source.localizer  # the network is shared
+
+
+def test_single_mode_and_bad_input(perfect, micro_world):
+    reader, name, stub, loaded = perfect
+    source = LocalizerPose(loaded, mode="single", root=micro_world)
+    with pytest.raises(RuntimeError, match="before reset"):
+        source.estimate(0.0, 0.0, 0.0, np.zeros((32, 32, 3), np.uint8))
+    dist, _ = follow(source, stub, reader, name, 0, every=40)
+    assert dist[0] < 0.3  # the start of this trajectory is unambiguous
+    with pytest.raises(ValueError, match="frame"):
+        source.estimate(0.0, 0.0, 0.0, None)
+    with pytest.raises(ValueError, match="pose.mode"):
+        LocalizerPose(loaded, mode="kalman", root=micro_world)
+    with pytest.raises(ValueError, match="pose.odometry_noise"):
+        LocalizerPose(loaded, odometry_noise=[-0.1, 0.0], root=micro_world)
+
+
+def test_rollout_with_the_localizer_pose_in_lockstep(perfect, micro_world):
+    from flona.evaluation.agents import LocAStarAgent
+    from flona.evaluation.protocol import RolloutProtocol
+    from flona.evaluation.rollout import SceneAssets, run_episodes
+    from flona.scenes import Scene
+    from flona.sim.camera import CameraConfig
+
+    reader, name, stub, loaded = perfect
+    meta = reader.scene_meta(name)
+    assets = SceneAssets(Scene.from_dict(meta["scene"]), reader.floor_plan(name), reader.trav_map(name),
+                         reader.map_frame(name))
+    episodes = [EpisodeSpec(name, e["traj"], (*e["start"], e["start_yaw"]), tuple(e["goal"]),
+                            e["shortest_path_length"]) for e in reader.test_episodes(name)]
+    errors = []
+
+    class Oracle(LocalizerPose):  # tells the stub network the pose of the frame it is about to see
+        def estimate(self, x, y, yaw, image):
+            assert image.shape == (meta["camera"]["resolution"],) * 2 + (3,) and image.dtype == np.uint8
+            stub.pose = np.array([x, y, yaw])
+            est = super().estimate(x, y, yaw, image)
+            errors.append(np.hypot(est[0] - x, est[1] - y))
+            return est
+
+    results = run_episodes(LocAStarAgent(), Oracle(loaded, root=micro_world), episodes, {name: assets},
+                           RolloutProtocol(), CameraConfig(**meta["camera"]), batch_size=2)
+    assert len(results) == len(episodes) and len(errors) > len(episodes)
+    assert np.median(errors) < 0.2 and any(r.end_reason == "reached" for r in results)
+
+
+def test_missing_checkpoint_names_the_config_key(micro_world, tmp_path):
+    cfg = compose("train", ["pose=localizer", f"data.root={micro_world}", f"paths.data_dir={tmp_path}"])
+    assert cfg.pose.checkpoint is None and cfg.pose.mode == "filter"
+    with pytest.raises(ValueError, match="pose.checkpoint is required"):
+        make_pose_source(cfg.pose)
+    cfg.pose.checkpoint = str(tmp_path / "missing.ckpt")
+    with pytest.raises(FileNotFoundError, match="pose.checkpoint.*missing.ckpt"):
+        make_pose_source(cfg.pose)
+
+
+def test_registered_pose_source_loads_a_checkpoint(micro_world, tmp_path):
+    torch.manual_seed(0)
+    model = F3LocLocalizer(num_columns=8, fov=45.0, **TINY_NET)
+    path = tmp_path / "loc.ckpt"
+    torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams),
+                "datamodule_hyper_parameters": {"image_size": 32, "table_cell": 0.2}}, path)
+    loaded = load_localizer(path)
+    assert loaded.image_size == 32 and loaded.table.cell == 0.2 and not loaded.model.training
+    source = make_pose_source({"name": "localizer", "checkpoint": str(path), "root": str(micro_world),
+                               "table_cache_dir": str(tmp_path / "tables")})
+    assert isinstance(source, LocalizerPose) and source.image_size == 32
+    reader, name = first_test_scene(micro_world)
+    poses, spec = episode(reader, name, 0)
+    source.reset(spec)
+    x, y, yaw = source.estimate(*poses[0], reader.frame(name, 0, 0))
+    assert np.isfinite([x, y, yaw]).all() and list(tmp_path.glob("tables/*_raytable_*.npy"))
+
+
+def test_evaluation_with_perfect_depths_tracks_the_sequences(micro_world, tmp_path, monkeypatch):
+    tagged_frames(monkeypatch)
+    reader, name = first_test_scene(micro_world)
+    size = reader.frame(name, 0, 0).shape[0]
+    oracle = OracleDepth(reader, name, size, fov=45.0)
+    assert len(oracle.depths) == sum(len(reader.trajectory(name, k)) for k in reader.trajectory_ids(name))
+    loaded = TrainedLocalizer(oracle, size, TableSpec())
+    metrics = evaluate_localizer(loaded, micro_world, tmp_path, frames_per_scene=40, sequence_length=30,
+                                 num_sequences=12, sequence_stride=4, temperature=4.0, seed=1)
+    assert metrics["depth_l1_m"] < 0.01  # frames, poses and labels line up
+    assert metrics["sequential"]["sequences"] == 12 and metrics["temperature"] == 4.0
+    assert metrics["sequential"]["final"] >= 90
+    single, chance = metrics["single_frame"], metrics["random_floor"]
+    assert single["recall_1m_30deg"] > 30 and single["recall_1m"] > chance["recall_1m"] + 20
+
+
+@pytest.mark.slow
+def test_evaluate_localizer_on_a_tiny_checkpoint(micro_world, tmp_path):
+    torch.manual_seed(0)
+    dm = LocalizerDataModule(micro_world, image_size=32, batch_size=4, num_workers=0, columns=8,
+                             max_train_frames=8, max_val_frames=4)
+    model = F3LocLocalizer(num_columns=8, fov=45.0, val_localize_frames=0, **TINY_NET)
+    trainer = L.Trainer(max_steps=2, accelerator="cpu", logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0)
+    trainer.fit(model, datamodule=dm)
+    ckpt = tmp_path / "tiny.ckpt"
+    trainer.save_checkpoint(ckpt)
+    out = tmp_path / "eval"
+    metrics = evaluate_localizer(ckpt, micro_world, out, frames_per_scene=6, sequence_length=12, num_sequences=2,
+                                 sequence_stride=1, cache_dir=tmp_path / "tables", seed=0)
+    assert metrics["image_size"] == 32 and metrics["frames"] == 6
+    assert set(metrics["random_floor"]) == {"recall_0.1m", "recall_0.5m", "recall_1m", "recall_1m_30deg"}
+    assert all(0 <= v <= 100 for v in metrics["random_floor"].values())
+    assert len(metrics["sequential"]["success"]) == 12 and metrics["sequential"]["sequences"] == 2
+    assert json.loads((out / "localization_metrics.json").read_text()) == metrics
+    table = (out / "localization.md").read_text()
+    assert "uniform random pose on the floor" in table and "| 4.7 | 28.6 | 36.6 | 35.1 |" in table
+    assert (out / "localization_sequential.png").read_bytes()[:4] == b"\x89PNG"
+    again = evaluate_localizer(ckpt, micro_world, tmp_path / "again", frames_per_scene=6, sequence_length=12,
+                               num_sequences=2, cache_dir=tmp_path / "tables", seed=0)
+    assert again["single_frame"] == metrics["single_frame"] and again["random_floor"] == metrics["random_floor"]
+    cfg = compose("train", ["+experiment=f3loc", f"data.root={micro_world}", f"ckpt_path={ckpt}",
+                            f"data.table_cache_dir={tmp_path / 'tables'}", "data.image_size=32",
+                            "+localization={frames_per_scene: 4, sequence_length: 8, num_sequences: 1}"])
+    from_cfg = evaluate_localizer_from_config(cfg, tmp_path / "cfg")
+    assert from_cfg["frames"] == 4 and from_cfg["sequential"]["steps"] == 8
+    with pytest.raises(ValueError, match="sequence_length"):
+        evaluate_localizer(ckpt, micro_world, out, sequence_length=10_000, frames_per_scene=1,
+                           cache_dir=tmp_path / "tables")
