@@ -1,0 +1,69 @@
+# Shared FloDiff settings (flona.policies.FloDiffPolicy); the variants below select `variant`.
+# Light default for a 2-core CPU: mobilenetv3_small_100 encoders (10.7 M parameters in all); a training
+# step of batch 32 takes ~0.4 s at 64 px and ~0.6 s at 96 px, so 600-1000 steps fit in about 20 minutes
+# with data loading (benchmarks/training_throughput.py).
+# Paper-sized model (EfficientNet-B0 for psi and phi at 96 px, 15.8 M parameters; ~2.2 s per step here):
+#   model.encoder.name=efficientnet_b0 data.image_size=96
+# Authors' code instead of the paper: model.floor_plan_input=rgb_and_plan model.loss_weights.diffusion=0.999
+#   model.lr_scheduler.name=cosine (4 warm-up epochs); their "EMA" is a plain copy (leave ema disabled).
+_target_: flona.policies.FloDiffPolicy
+variant: loc
+# The batch geometry follows the data config when there is one (checked on every batch):
+context_size: ${oc.select:data.context_size,3}   # C past frames; C+1 observation tokens
+horizon: ${oc.select:data.horizon,32}            # H_p, divisible by 4 (U-Net levels)
+image_size: ${oc.select:data.image_size,64}      # S of obs_images and floor_plan
+d_model: 256
+floor_plan_input: plan   # plan (paper: floor plan alone) | rgb_and_plan (code: 6-channel [current RGB, plan])
+pose_scale: 0.045        # pose/goal enter c_t as raw world coordinates in units of this many metres
+encoder:
+  name: mobilenetv3_small_100   # any timm model; paper: efficientnet_b0
+  norm: group            # batch | group (GroupNorm, 8 groups, the authors' choice)
+  groups: 8
+  channels_last: true
+  pretrained: false      # trained from scratch as in the paper
+fusion:
+  num_layers: 4
+  num_heads: 4
+  ff_mult: 4
+  dropout: 0.1
+  positional: sinusoidal # sinusoidal | learned
+unet:
+  down_dims: [64, 128, 256]
+  kernel_size: 3
+  groups: 8
+  step_embed_dim: 256
+  film_scale: false      # false: additive FiLM (authors' code); true: scale and bias
+heads:
+  distance_hidden: [64, 16]
+  pose_hidden: [64, 16]
+  detach_pose: false     # naive: true stops the diffusion gradient through the predicted pose
+normalizer:              # robot-frame waypoints / spacing -> per-step deltas -> [-1, 1] from [low, high]
+  spacing: 0.045
+  low: [-2.5, -4.0]
+  high: [5.0, 4.0]
+diffusion:
+  num_train_timesteps: 10
+  beta_schedule: squaredcos_cap_v2
+  clip_sample: true
+  inference: ddpm        # ddpm | ddim
+  num_inference_steps: 10
+loss_weights:
+  diffusion: 1.0         # authors' code: 0.999
+  distance: 0.001
+  pose: 0.005            # naive only
+optimizer:
+  lr: 1.0e-4
+  weight_decay: 0.01
+  betas: [0.9, 0.999]
+  fused: true            # fused AdamW kernel (CPU and CUDA)
+lr_scheduler:
+  name: constant         # constant (paper) | cosine (authors' code)
+  warmup_epochs: 4       # cosine only
+  min_lr_ratio: 0.0
+ema:
+  enabled: false         # true: validate and predict with the EMA weights (NoMaD)
+  power: 0.75
+  inv_gamma: 1.0
+  max_decay: 0.9999
+val_num_samples: 1       # diffusion samples averaged per validation chunk (the code averages 30 at inference)
+val_seed: 0              # validation noise is seeded, so val numbers are deterministic

@@ -1,0 +1,6 @@
+# Loc-Diff: Loc-FloDiff with the floor-plan token masked in training and inference.
+# Settings and the paper-sized override: see flodiff_base.yaml.
+defaults:
+  - flodiff_base
+  - _self_
+variant: loc_diff

@@ -1,0 +1,6 @@
+# Naive-FloDiff: predicts its pose with f_p (loss weight 0.005) and conditions on it.
+# Settings and the paper-sized override: see flodiff_base.yaml.
+defaults:
+  - flodiff_base
+  - _self_
+variant: naive

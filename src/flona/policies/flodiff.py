@@ -1,0 +1,427 @@
+"""FloDiff: the floor-plan conditioned diffusion policy (Naive-FloDiff, Loc-FloDiff, Loc-Diff by ``variant``).
+
+Batch contract (B = batch, C = context_size, S = image_size, H = horizon):
+  obs_images (B, C+1, 3, S, S) normalised frames, oldest first; floor_plan (B, 3, S, S);
+  position (B, 2) world metres; yaw (B,) rad; heading_point (B, 2) world metres; goal (B, 2) world metres;
+  waypoints (B, H, 2) robot-frame metres (training / validation); distance (B,) label units (frames).
+Variants: ``naive`` predicts its pose with f_p and conditions on that prediction; ``loc`` conditions on
+the given pose; ``loc_diff`` conditions on the given pose with the floor-plan token masked.
+Validation ADE/FDE compare the sampled chunk with the expert waypoints in the robot frame, i.e. the
+action itself (for loc variants the same distances as in the world frame; naive's world placement would
+add its pose error, reported separately as val/pose_error).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from diffusers import DDIMScheduler, DDPMScheduler
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from torch import nn
+
+from flona.config import to_dataclass
+from flona.networks import ConditionalUnet1D, ContextFusion, FloorPlanEncoder, MLPHead, ObservationEncoder
+from flona.policies.normalizer import ActionNormalizer
+
+VARIANTS = ("naive", "loc", "loc_diff")
+
+
+@dataclass
+class EncoderConfig:
+    name: str = "efficientnet_b0"
+    norm: str = "group"          # batch | group (GroupNorm, the authors' choice)
+    groups: int = 8
+    channels_last: bool = True
+    pretrained: bool = False     # the paper trains from scratch
+
+
+@dataclass
+class FusionConfig:
+    num_layers: int = 4
+    num_heads: int = 4
+    ff_mult: int = 4
+    dropout: float = 0.1
+    positional: str = "sinusoidal"  # sinusoidal | learned
+
+
+@dataclass
+class UNetConfig:
+    down_dims: tuple[int, ...] = (64, 128, 256)
+    kernel_size: int = 3
+    groups: int = 8
+    step_embed_dim: int = 256
+    film_scale: bool = False     # False: additive FiLM (the authors' code); True: scale and bias
+
+
+@dataclass
+class HeadsConfig:
+    distance_hidden: tuple[int, ...] = (64, 16)
+    pose_hidden: tuple[int, ...] = (64, 16)
+    detach_pose: bool = False    # naive: stop the diffusion loss's gradient through the predicted pose
+
+
+@dataclass
+class NormalizerConfig:
+    spacing: float = 0.045
+    low: tuple[float, ...] = (-2.5, -4.0)
+    high: tuple[float, ...] = (5.0, 4.0)
+
+
+@dataclass
+class DiffusionConfig:
+    num_train_timesteps: int = 10
+    beta_schedule: str = "squaredcos_cap_v2"
+    clip_sample: bool = True
+    inference: str = "ddpm"      # ddpm | ddim
+    num_inference_steps: int = 10
+
+
+@dataclass
+class LossWeights:
+    diffusion: float = 1.0       # the authors' code: 0.999
+    distance: float = 0.001
+    pose: float = 0.005          # naive only
+
+
+@dataclass
+class OptimizerConfig:
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    betas: tuple[float, ...] = (0.9, 0.999)
+    fused: bool = True           # one fused kernel for all parameters (CPU and CUDA), ~3x faster steps
+
+
+@dataclass
+class LRSchedulerConfig:
+    name: str = "constant"       # constant (paper) | cosine (authors' code, with warm-up)
+    warmup_epochs: float = 4.0
+    min_lr_ratio: float = 0.0
+
+
+@dataclass
+class EMAConfig:
+    enabled: bool = False
+    power: float = 0.75          # decay = 1 - (1 + step / inv_gamma) ** -power, capped at max_decay
+    inv_gamma: float = 1.0
+    max_decay: float = 0.9999
+
+
+class Encoded(NamedTuple):
+    """What the networks compute from the observations before denoising."""
+    context: torch.Tensor            # (B, d_model) pooled transformer output
+    cond: torch.Tensor               # (B, d_model) c_t after the pose/goal projection
+    pose: torch.Tensor | None        # (B, 4) naive: predicted [position, heading point] / pose_scale
+
+
+class FloDiffNet(nn.Module):
+    """All trainable parts: psi, phi, fusion, the pose/goal projection, the U-Net and the heads."""
+
+    def __init__(self, variant: str, context_size: int, d_model: int, floor_plan_input: str,
+                 encoder: EncoderConfig, fusion: FusionConfig, unet: UNetConfig, heads: HeadsConfig):
+        super().__init__()
+        enc = dataclasses.asdict(encoder)
+        self.obs_encoder = ObservationEncoder(d_model=d_model, **enc)
+        # Loc-Diff masks the floor-plan token everywhere, so it has no floor-plan encoder to train.
+        self.plan_encoder = (None if variant == "loc_diff"
+                             else FloorPlanEncoder(floor_plan_input, d_model=d_model, **enc))
+        self.fusion = ContextFusion(d_model, max_tokens=context_size + 2, **dataclasses.asdict(fusion))
+        self.condition = nn.Linear(d_model + 6, d_model)
+        self.unet = ConditionalUnet1D(action_dim=2, cond_dim=d_model, **dataclasses.asdict(unet))
+        self.distance_head = MLPHead(d_model, 1, heads.distance_hidden)
+        self.pose_head = MLPHead(d_model, 4, heads.pose_hidden) if variant == "naive" else None
+        self.detach_pose = heads.detach_pose
+
+    def encode(self, obs_images: torch.Tensor, floor_plan: torch.Tensor | None, goal: torch.Tensor,
+               pose: torch.Tensor | None) -> Encoded:
+        """Tokens -> context -> c_t. ``goal`` (B, 2) and ``pose`` (B, 4) [position, heading point] are in
+        pose_scale units; ``pose`` None means predict it (naive); ``floor_plan`` None means mask it."""
+        tokens = self.obs_encoder(obs_images)
+        b = tokens.shape[0]
+        mask = torch.zeros(b, tokens.shape[1] + 1, dtype=torch.bool, device=tokens.device)
+        if floor_plan is None:
+            plan_token = tokens.new_zeros(b, 1, tokens.shape[2])
+            mask[:, -1] = True
+        else:
+            plan_token = self.plan_encoder(floor_plan, obs_images[:, -1])[:, None]
+        context = self.fusion(torch.cat([tokens, plan_token], dim=1), mask if floor_plan is None else None)
+        predicted = None
+        if pose is None:
+            predicted = self.pose_head(context)
+            pose = predicted.detach() if self.detach_pose else predicted
+        cond = self.condition(torch.cat([context, pose[:, :2], goal, pose[:, 2:]], dim=1))
+        return Encoded(context, cond, predicted)
+
+
+def _plain(value: Any) -> Any:
+    """Hydra/OmegaConf nodes -> plain Python containers (so checkpoints hold no pickled config objects)."""
+    if isinstance(value, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(value, resolve=True)
+    return value
+
+
+def rotate(xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Rotate (B, ..., 2) points by (B,) yaw (counter-clockwise)."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    shape = (-1,) + (1,) * (xy.ndim - 2)
+    c, s = c.view(shape), s.view(shape)
+    return torch.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], dim=-1)
+
+
+def straight_line_reference(position: torch.Tensor, yaw: torch.Tensor, goal: torch.Tensor, horizon: int,
+                            spacing: float) -> torch.Tensor:
+    """(B, horizon, 2) robot-frame points spaced ``spacing`` along the line to the goal, stopping at it."""
+    to_goal = rotate(goal - position, -yaw)
+    length = to_goal.norm(dim=-1, keepdim=True)
+    direction = to_goal / length.clamp(min=1e-9)
+    steps = torch.arange(1, horizon + 1, device=position.device, dtype=position.dtype) * spacing
+    along = torch.minimum(steps[None], length)  # (B, horizon)
+    return along[..., None] * direction[:, None]
+
+
+class FloDiffPolicy(L.LightningModule):
+    """FloDiff as a LightningModule: ``forward(batch) -> (loss, info)``, ``predict_action_chunk(batch)``.
+
+    Every sub-config is a dict (config keys are checked against the dataclasses above, unknown keys
+    raise a ValueError naming them). The action normaliser and the EMA weights are part of the state dict.
+    """
+
+    def __init__(self, variant: str = "loc", context_size: int = 3, horizon: int = 32, image_size: int = 96,
+                 d_model: int = 256, floor_plan_input: str = "plan", pose_scale: float = 0.045,
+                 encoder: dict | None = None, fusion: dict | None = None, unet: dict | None = None,
+                 heads: dict | None = None, normalizer: dict | None = None, diffusion: dict | None = None,
+                 loss_weights: dict | None = None, optimizer: dict | None = None, lr_scheduler: dict | None = None,
+                 ema: dict | None = None, val_num_samples: int = 1, val_seed: int = 0):
+        super().__init__()
+        hparams = {k: _plain(v) for k, v in locals().items() if k not in ("self", "__class__")}
+        self.save_hyperparameters(hparams)
+        if variant not in VARIANTS:
+            raise ValueError(f"model.variant must be one of {VARIANTS}, got {variant!r}")
+        if pose_scale <= 0:
+            raise ValueError(f"model.pose_scale must be positive, got {pose_scale}")
+        self.variant = variant
+        self.context_size, self.horizon, self.image_size = context_size, horizon, image_size
+        self.pose_scale = pose_scale
+        self.val_num_samples, self.val_seed = val_num_samples, val_seed
+        cfg = {name: to_dataclass(cls, hparams[name], f"model.{name}") for name, cls in [
+            ("encoder", EncoderConfig), ("fusion", FusionConfig), ("unet", UNetConfig), ("heads", HeadsConfig),
+            ("normalizer", NormalizerConfig), ("diffusion", DiffusionConfig), ("loss_weights", LossWeights),
+            ("optimizer", OptimizerConfig), ("lr_scheduler", LRSchedulerConfig), ("ema", EMAConfig)]}
+        self.diffusion_cfg: DiffusionConfig = cfg["diffusion"]
+        self.weights: LossWeights = cfg["loss_weights"]
+        self.optimizer_cfg: OptimizerConfig = cfg["optimizer"]
+        self.lr_scheduler_cfg: LRSchedulerConfig = cfg["lr_scheduler"]
+        self.ema_cfg: EMAConfig = cfg["ema"]
+        if self.diffusion_cfg.inference not in ("ddpm", "ddim"):
+            raise ValueError(f"model.diffusion.inference must be 'ddpm' or 'ddim', "
+                             f"got {self.diffusion_cfg.inference!r}")
+        if self.lr_scheduler_cfg.name not in ("constant", "cosine"):
+            raise ValueError(f"model.lr_scheduler.name must be 'constant' or 'cosine', "
+                             f"got {self.lr_scheduler_cfg.name!r}")
+        multiple = 2 ** (len(cfg["unet"].down_dims) - 1)
+        if horizon % multiple:
+            raise ValueError(f"model.horizon {horizon} must be divisible by {multiple} (U-Net down_dims)")
+
+        self.net = FloDiffNet(variant, context_size, d_model, floor_plan_input,
+                              cfg["encoder"], cfg["fusion"], cfg["unet"], cfg["heads"])
+        self.ema_net = copy.deepcopy(self.net).requires_grad_(False) if self.ema_cfg.enabled else None
+        self.normalizer = ActionNormalizer(**dataclasses.asdict(cfg["normalizer"]))
+        d = self.diffusion_cfg
+        sched = dict(num_train_timesteps=d.num_train_timesteps, beta_schedule=d.beta_schedule,
+                     prediction_type="epsilon", clip_sample=d.clip_sample)
+        self.noise_scheduler = DDPMScheduler(**sched)
+        self.sample_scheduler = (DDPMScheduler if d.inference == "ddpm" else DDIMScheduler)(**sched)
+
+    # ---------------------------------------------------------------- inputs
+
+    def _prepare(self, batch: dict, keys: list[str]) -> dict:
+        """The ``keys`` of ``batch`` as float32, after checking their shapes and values (one device sync)."""
+        for key in keys:
+            if key not in batch:
+                raise ValueError(f"batch lacks {key!r} (has {sorted(batch)})")
+        b = batch["obs_images"].shape[0]
+        s, t, h = self.image_size, self.context_size + 1, self.horizon
+        shapes = {"obs_images": (b, t, 3, s, s), "floor_plan": (b, 3, s, s), "position": (b, 2), "yaw": (b,),
+                  "heading_point": (b, 2), "goal": (b, 2), "waypoints": (b, h, 2), "distance": (b,)}
+        for key in keys:
+            if tuple(batch[key].shape) != shapes[key]:
+                raise ValueError(f"batch[{key!r}] must have shape {shapes[key]}, got {tuple(batch[key].shape)}")
+        out = {key: batch[key].float() for key in keys}
+        finite = torch.stack([torch.isfinite(out[key]).all() for key in keys])
+        if not bool(finite.all()):
+            bad = [key for key, ok in zip(keys, finite.tolist()) if not ok]
+            raise ValueError(f"batch {bad} hold NaN or infinite values")
+        return out
+
+    def _input_keys(self, training: bool) -> list[str]:
+        keys = ["obs_images", "goal"]
+        if self.variant != "loc_diff":
+            keys.append("floor_plan")
+        if self.variant != "naive" or training:
+            keys += ["position", "yaw", "heading_point"]
+        if training:
+            keys += ["waypoints", "distance"]
+        return keys
+
+    def _encode(self, net: FloDiffNet, batch: dict) -> Encoded:
+        given_pose = None
+        if self.variant != "naive":
+            given_pose = torch.cat([batch["position"], batch["heading_point"]], dim=1) / self.pose_scale
+        floor_plan = None if self.variant == "loc_diff" else batch["floor_plan"]
+        return net.encode(batch["obs_images"], floor_plan, batch["goal"] / self.pose_scale, given_pose)
+
+    # ---------------------------------------------------------------- training
+
+    def _losses(self, net: FloDiffNet, batch: dict, enc: Encoded, generator: torch.Generator | None = None):
+        actions = self.normalizer.encode(batch["waypoints"])
+        b = actions.shape[0]
+        if generator is None:
+            noise = torch.randn_like(actions)
+            steps = torch.randint(0, self.diffusion_cfg.num_train_timesteps, (b,), device=actions.device)
+        else:  # validation: the same noise and steps every time, whatever the device
+            noise = torch.randn(actions.shape, generator=generator).to(actions)
+            steps = torch.randint(0, self.diffusion_cfg.num_train_timesteps, (b,), generator=generator)
+            steps = steps.to(actions.device)
+        noisy = self.noise_scheduler.add_noise(actions, noise, steps)
+        diffusion = F.mse_loss(net.unet(noisy, steps, enc.cond), noise)
+        predicted_distance = net.distance_head(enc.cond).squeeze(-1)
+        distance = F.mse_loss(predicted_distance, batch["distance"])
+        w = self.weights
+        loss = w.diffusion * diffusion + w.distance * distance
+        info = {"diffusion_loss": diffusion.detach(), "distance_loss": distance.detach(),
+                "distance_error": (predicted_distance - batch["distance"]).abs().mean().detach()}
+        if enc.pose is not None:
+            target = torch.cat([batch["position"], batch["heading_point"]], dim=1) / self.pose_scale
+            pose = F.mse_loss(enc.pose, target)
+            loss = loss + w.pose * pose
+            error = (enc.pose[:, :2] - target[:, :2]).norm(dim=-1).mean() * self.pose_scale
+            info.update(pose_loss=pose.detach(), pose_error=error.detach())
+        info["loss"] = loss.detach()
+        return loss, info
+
+    def forward(self, batch: dict, generator: torch.Generator | None = None
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Training loss of a batch (the contract above) and a dict of detached components.
+
+        ``generator`` (CPU) draws the diffusion noise and steps reproducibly; None uses the global RNG.
+        """
+        batch = self._prepare(batch, self._input_keys(training=True))
+        return self._losses(self.net, batch, self._encode(self.net, batch), generator)
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        loss, info = self(batch)
+        b = batch["obs_images"].shape[0]
+        self.log("train/loss", info.pop("loss"), batch_size=b, prog_bar=True)
+        self.log_dict({f"train/{k}": v for k, v in info.items()}, batch_size=b)
+        return loss
+
+    def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
+        if self.ema_net is None:
+            return
+        c = self.ema_cfg
+        decay = min(c.max_decay, 1.0 - (1.0 + self.global_step / c.inv_gamma) ** -c.power)
+        with torch.no_grad():
+            ema, live = list(self.ema_net.parameters()), list(self.net.parameters())
+            torch._foreach_lerp_(ema, live, 1.0 - decay)
+            for e, b in zip(self.ema_net.buffers(), self.net.buffers()):
+                e.copy_(b)
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        batch = self._prepare(batch, self._input_keys(training=True))
+        net = self.inference_net
+        generator = torch.Generator().manual_seed(self.val_seed + batch_idx)
+        enc = self._encode(net, batch)
+        _, info = self._losses(net, batch, enc, generator)
+        sampled = self._sample(net, enc, self.val_num_samples, generator).mean(dim=1)  # (B, H, 2) robot frame
+        expert = batch["waypoints"]
+        straight = straight_line_reference(batch["position"], batch["yaw"], batch["goal"], self.horizon,
+                                           float(self.normalizer.spacing))
+        metrics = {"diffusion_loss": info["diffusion_loss"], "distance_error": info["distance_error"]}
+        if "pose_error" in info:
+            metrics["pose_error"] = info["pose_error"]
+        for name, pred in (("", sampled), ("straight_", straight)):
+            error = (pred - expert).norm(dim=-1)  # (B, H) metres
+            metrics[f"{name}ade"], metrics[f"{name}fde"] = error.mean(), error[:, -1].mean()
+        self.log_dict({f"val/{k}": v for k, v in metrics.items()}, batch_size=expert.shape[0], sync_dist=True)
+
+    def configure_optimizers(self):
+        o = self.optimizer_cfg
+        optimizer = torch.optim.AdamW(self.net.parameters(), lr=o.lr, weight_decay=o.weight_decay,
+                                      betas=tuple(o.betas), fused=o.fused)
+        s = self.lr_scheduler_cfg
+        if s.name == "constant":
+            return optimizer
+        total = int(self.trainer.estimated_stepping_batches)
+        per_epoch = total / max(1, self.trainer.max_epochs) if (self.trainer.max_epochs or 0) > 0 else \
+            self.trainer.num_training_batches / self.trainer.accumulate_grad_batches
+        if not math.isfinite(per_epoch):
+            raise ValueError("lr_scheduler cosine needs a sized training dataloader to count epochs")
+        warmup = int(round(s.warmup_epochs * per_epoch))
+
+        def factor(step: int) -> float:
+            if step < warmup:
+                return (step + 1) / warmup
+            progress = min(1.0, (step - warmup) / max(1, total - warmup))
+            return s.min_lr_ratio + (1.0 - s.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    # ---------------------------------------------------------------- inference
+
+    @property
+    def inference_net(self) -> FloDiffNet:
+        """The EMA weights when EMA is enabled, else the live ones."""
+        return self.ema_net if self.ema_net is not None else self.net
+
+    def _sample(self, net: FloDiffNet, enc: Encoded, num_samples: int, generator: torch.Generator | None):
+        """Denoise ``num_samples`` chunks per sample -> (B, num_samples, H, 2) robot-frame metres."""
+        b = enc.cond.shape[0]
+        cond = enc.cond.repeat_interleave(num_samples, dim=0)
+        shape = (b * num_samples, self.horizon, 2)
+        x = torch.randn(shape, generator=generator).to(cond) if generator is not None \
+            else torch.randn(shape, device=cond.device, dtype=cond.dtype)
+        scheduler = self.sample_scheduler
+        scheduler.set_timesteps(self.diffusion_cfg.num_inference_steps)
+        for t in scheduler.timesteps:
+            eps = net.unet(x, t.to(cond.device), cond)
+            x = scheduler.step(eps, t, x, generator=generator).prev_sample
+        return self.normalizer.decode(x).view(b, num_samples, self.horizon, 2)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict, num_samples: int = 1, average: bool = True,
+                             generator: torch.Generator | None = None) -> torch.Tensor:
+        """World-frame waypoints in metres: (B, H, 2), or (B, num_samples, H, 2) with ``average=False``.
+
+        Uses ``position`` and ``yaw`` of the batch to place the chunk (naive: its own predicted pose, the
+        yaw pointing at its predicted heading point). Runs the networks in eval mode whatever the module's mode.
+        """
+        if num_samples < 1:
+            raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+        batch = self._prepare(batch, self._input_keys(training=False))
+        net = self.inference_net
+        was_training = net.training
+        net.eval()
+        try:
+            enc = self._encode(net, batch)
+            chunk = self._sample(net, enc, num_samples, generator)
+        finally:
+            net.train(was_training)
+        if enc.pose is not None:
+            position, heading = enc.pose[:, :2] * self.pose_scale, enc.pose[:, 2:] * self.pose_scale
+            yaw = torch.atan2(heading[:, 1] - position[:, 1], heading[:, 0] - position[:, 0])
+        else:
+            position, yaw = batch["position"], batch["yaw"]
+        if average:
+            chunk = chunk.mean(dim=1)
+            return rotate(chunk, yaw) + position[:, None]
+        return rotate(chunk, yaw) + position[:, None, None]
+
+    def predict_step(self, batch: dict, batch_idx: int, dataloader_idx: int = 0) -> torch.Tensor:
+        return self.predict_action_chunk(batch)

@@ -1,0 +1,239 @@
+import math
+
+import lightning as L
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from torch.utils.data import DataLoader, Dataset
+
+from flona.config import CONFIG_DIR, HYDRA_VERSION_BASE
+from flona.policies import ActionNormalizer, FloDiffPolicy, straight_line_reference
+
+S, H = 32, 8  # image size and horizon of the tiny test model
+TINY = dict(image_size=S, horizon=H, d_model=64, encoder=dict(name="test_efficientnet"),
+            fusion=dict(num_layers=1, num_heads=2, dropout=0.0),
+            unet=dict(down_dims=[16, 32], step_embed_dim=32), heads=dict(distance_hidden=[16], pose_hidden=[16]))
+
+
+@pytest.fixture(autouse=True)
+def _seed_and_one_thread():
+    """Seeded, and one intra-op thread: tiny models gain nothing from two, and lose a lot on a busy CPU."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    yield
+    torch.set_num_threads(threads)
+
+
+def tiny_policy(variant="loc", **overrides):
+    return FloDiffPolicy(variant=variant, **{**TINY, **overrides})
+
+
+def make_batch(b=4, seed=0):
+    """A batch in the training contract: gently curving expert chunks at 0.045 m spacing."""
+    g = torch.Generator().manual_seed(seed)
+    heading = torch.cumsum((torch.rand(b, 1, generator=g) * 0.1 - 0.05).expand(b, H), dim=1)
+    waypoints = torch.cumsum(0.045 * torch.stack([heading.cos(), heading.sin()], -1), dim=1)
+    position = torch.rand(b, 2, generator=g) * 4 - 2
+    yaw = torch.rand(b, generator=g) * 2 * math.pi - math.pi
+    return dict(obs_images=torch.randn(b, 4, 3, S, S, generator=g), floor_plan=torch.randn(b, 3, S, S, generator=g),
+                position=position, yaw=yaw,
+                heading_point=position + 0.27 * torch.stack([yaw.cos(), yaw.sin()], -1),
+                goal=torch.rand(b, 2, generator=g) * 4 - 2, waypoints=waypoints,
+                distance=torch.rand(b, generator=g) * 5)
+
+
+def seeded(seed=0):
+    return torch.Generator().manual_seed(seed)
+
+
+class BatchList(Dataset):
+    """Single samples cut from ``make_batch`` batches, for a DataLoader."""
+
+    def __init__(self, n=8):
+        self.batch = make_batch(n)
+
+    def __len__(self):
+        return self.batch["obs_images"].shape[0]
+
+    def __getitem__(self, i):
+        return {k: v[i] for k, v in self.batch.items()}
+
+
+# ------------------------------------------------------------------ normaliser
+
+def test_normalizer_round_trip_and_range():
+    norm = ActionNormalizer()
+    waypoints = make_batch()["waypoints"]
+    actions = norm.encode(waypoints)
+    assert actions.shape == waypoints.shape and actions.abs().max() <= 1.0
+    # one frame straight ahead is the delta (1, 0) spacings: (1 + 2.5) / 7.5 * 2 - 1 along x, 0 across
+    straight = torch.cumsum(torch.tensor([0.045, 0.0]).expand(1, H, 2), dim=1)
+    torch.testing.assert_close(norm.encode(straight)[0, 3], torch.tensor([3.5 / 7.5 * 2 - 1, 0.0]))
+    torch.testing.assert_close(norm.decode(actions), waypoints, atol=1e-6, rtol=1e-5)
+    assert {"spacing", "low", "high"} <= set(norm.state_dict())
+
+
+def test_normalizer_rejects_bad_input():
+    with pytest.raises(ValueError, match="high > low"):
+        ActionNormalizer(low=[1, 1], high=[0, 2])
+    with pytest.raises(ValueError, match=r"\(B, H, 2\)"):
+        ActionNormalizer().encode(torch.zeros(2, 8))
+
+
+# ------------------------------------------------------------------ interfaces
+
+@pytest.mark.parametrize("variant", ["naive", "loc", "loc_diff"])
+def test_forward_and_prediction_shapes(variant):
+    policy = tiny_policy(variant)
+    loss, info = policy(make_batch())
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    assert ("pose_loss" in info) == (variant == "naive")
+    assert (policy.net.plan_encoder is None) == (variant == "loc_diff")
+    batch = make_batch(3)
+    if variant == "naive":  # predicts its own pose: needs neither position nor heading point
+        for key in ("position", "yaw", "heading_point"):
+            batch.pop(key)
+    assert policy.predict_action_chunk(batch).shape == (3, H, 2)
+    assert policy.predict_action_chunk(batch, num_samples=5, average=False).shape == (3, 5, H, 2)
+
+
+def test_prediction_is_placed_in_the_world_frame(monkeypatch):
+    policy = tiny_policy("loc")
+    forward = torch.tensor([[1.0, 0.0], [2.0, 0.5]]).expand(1, 1, 2, 2)  # robot frame, metres
+    monkeypatch.setattr(policy, "_sample", lambda net, enc, n, gen: forward.expand(enc.cond.shape[0], n, 2, 2))
+    batch = make_batch(1)
+    batch.update(position=torch.tensor([[2.0, 3.0]]), yaw=torch.tensor([math.pi / 2]))
+    expected = torch.tensor([[[2.0, 4.0], [1.5, 5.0]]])
+    torch.testing.assert_close(policy.predict_action_chunk(batch), expected)
+    torch.testing.assert_close(policy.predict_action_chunk(batch, 2, average=False)[:, 1], expected)
+
+
+def test_naive_places_the_chunk_at_its_predicted_pose(monkeypatch):
+    policy = tiny_policy("naive")
+    monkeypatch.setattr(policy, "_sample", lambda net, enc, n, gen: torch.zeros(enc.cond.shape[0], n, H, 2))
+    batch = make_batch(2)
+    predicted = policy.net.encode(batch["obs_images"], batch["floor_plan"], batch["goal"] / 0.045, None).pose
+    chunk = policy.predict_action_chunk(batch)
+    torch.testing.assert_close(chunk[:, 0], predicted[:, :2] * 0.045)
+
+
+def test_straight_line_reference_stops_at_the_goal():
+    ref = straight_line_reference(torch.tensor([[1.0, 1.0]]), torch.tensor([math.pi / 2]),
+                                  torch.tensor([[1.0, 2.0]]), horizon=32, spacing=0.045)
+    assert ref.shape == (1, 32, 2)
+    torch.testing.assert_close(ref[0, 0], torch.tensor([0.045, 0.0]))
+    torch.testing.assert_close(ref[0, -1], torch.tensor([1.0, 0.0]))  # 32 * 0.045 m > 1 m to the goal
+
+
+def test_bad_batches_and_configs_are_refused():
+    policy = tiny_policy("loc")
+    batch = make_batch()
+    batch["goal"][0, 0] = float("nan")
+    with pytest.raises(ValueError, match=r"\[.goal.\] hold NaN"):
+        policy(batch)
+    batch = make_batch()
+    batch["waypoints"] = batch["waypoints"][:, :4]
+    with pytest.raises(ValueError, match="waypoints"):
+        policy(batch)
+    with pytest.raises(ValueError, match="lacks 'distance'"):
+        policy({k: v for k, v in make_batch().items() if k != "distance"})
+    with pytest.raises(ValueError, match=r"model\.encoder: unknown key\(s\) \['nam'\]"):
+        tiny_policy(encoder={"nam": "resnet18"})
+    with pytest.raises(ValueError, match="variant"):
+        tiny_policy("nave")
+    with pytest.raises(ValueError, match="divisible by 2"):
+        tiny_policy(horizon=7)
+
+
+# ------------------------------------------------------------------ behaviour
+
+def test_floor_plan_matters_for_loc_but_not_for_loc_diff():
+    batch = make_batch(2)
+    other = {**batch, "floor_plan": torch.randn(2, 3, S, S)}
+    for variant, same in (("loc_diff", True), ("loc", False)):
+        policy = tiny_policy(variant)
+        a = policy.predict_action_chunk(batch, generator=seeded())
+        b = policy.predict_action_chunk(other, generator=seeded())
+        assert torch.equal(a, b) == same, variant
+
+
+def test_ddim_inference_is_deterministic_with_a_generator():
+    policy = tiny_policy("loc", diffusion={"inference": "ddim", "num_inference_steps": 5})
+    batch = make_batch(2)
+    a = policy.predict_action_chunk(batch, num_samples=3, generator=seeded(1))
+    assert torch.equal(a, policy.predict_action_chunk(batch, num_samples=3, generator=seeded(1)))
+
+
+def test_tiny_model_overfits_a_few_samples():
+    policy = tiny_policy("loc", optimizer={"lr": 5e-3})
+    optimizer = policy.configure_optimizers()
+    batch = make_batch(4)
+
+    def seeded_loss():  # the training loss averaged over fixed noise draws
+        with torch.no_grad():
+            return sum(policy(batch, generator=seeded(s))[0].item() for s in range(8)) / 8
+
+    start = seeded_loss()
+    for _ in range(100):
+        loss, _ = policy(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    end = seeded_loss()
+    assert end < 0.3 * start, (start, end)
+
+
+def _trainer(tmp_path, **kw):
+    return L.Trainer(default_root_dir=tmp_path, accelerator="cpu", logger=False, enable_checkpointing=False,
+                     enable_progress_bar=False, enable_model_summary=False, log_every_n_steps=1, **kw)
+
+
+@pytest.mark.filterwarnings("ignore:.*LeafSpec.*")
+def test_training_validation_and_checkpoint_round_trip(tmp_path):
+    policy = tiny_policy("naive", normalizer={"spacing": 0.05, "low": [-3.0, -4.0], "high": [6.0, 4.0]},
+                         ema={"enabled": True}, lr_scheduler={"name": "cosine", "warmup_epochs": 1},
+                         val_num_samples=2)
+    train = DataLoader(BatchList(8), batch_size=4)
+    trainer = _trainer(tmp_path, max_epochs=2, limit_val_batches=1)
+    trainer.fit(policy, train, DataLoader(BatchList(4), batch_size=4))
+    assert trainer.global_step == 4
+    factor = trainer.lr_scheduler_configs[0].scheduler.lr_lambdas[0]
+    assert [round(factor(s), 6) for s in (0, 1, 2, 4)] == [0.5, 1.0, 1.0, 0.0]  # warm-up 2 steps, cosine to 0
+    metrics = trainer.callback_metrics
+    for key in ("train/loss", "val/diffusion_loss", "val/distance_error", "val/pose_error", "val/ade",
+                "val/fde", "val/straight_ade", "val/straight_fde"):
+        assert key in metrics and math.isfinite(float(metrics[key])), key
+    ema_differs = any(not torch.equal(a, b) for a, b in zip(policy.ema_net.parameters(), policy.net.parameters()))
+    assert ema_differs
+
+    val = DataLoader(BatchList(4), batch_size=4)
+    first = trainer.validate(policy, val, verbose=False)[0]
+    assert trainer.validate(policy, val, verbose=False)[0] == first  # seeded validation noise
+
+    path = tmp_path / "policy.ckpt"
+    trainer.save_checkpoint(path)
+    restored = FloDiffPolicy.load_from_checkpoint(path)
+    assert float(restored.normalizer.spacing) == pytest.approx(0.05)
+    torch.testing.assert_close(restored.normalizer.high, torch.tensor([6.0, 4.0]))
+    batch = make_batch(2)
+    policy.eval()
+    torch.testing.assert_close(restored.predict_action_chunk(batch, generator=seeded()),
+                               policy.predict_action_chunk(batch, generator=seeded()), rtol=0, atol=0)
+    assert isinstance(torch.load(path, weights_only=True)["hyper_parameters"]["encoder"], dict)
+
+
+# ------------------------------------------------------------------ configs
+
+@pytest.mark.parametrize("name, variant", [("naive_flodiff", "naive"), ("loc_flodiff", "loc"),
+                                           ("loc_diff", "loc_diff"), ("flodiff_base", "loc")])
+def test_model_configs_compose_and_instantiate(name, variant):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=HYDRA_VERSION_BASE):
+        cfg = compose(config_name=None, overrides=[f"+model={name}", f"model.image_size={S}",
+                                                   "model.encoder.name=test_efficientnet"])
+    policy = instantiate(cfg.model)
+    assert isinstance(policy, FloDiffPolicy) and policy.variant == variant
+    assert policy.hparams["loss_weights"] == {"diffusion": 1.0, "distance": 0.001, "pose": 0.005}
+    loss, _ = policy(make_batch(2) | {"waypoints": torch.zeros(2, 32, 2)})
+    assert torch.isfinite(loss)
