@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 
 from flona.config import compose, to_dataclass
 from flona.data.generation import generate_world
@@ -40,3 +41,13 @@ def micro_world(tmp_path_factory):
 @pytest.fixture
 def rng():
     return np.random.default_rng(0)
+
+
+@pytest.fixture(autouse=True)
+def _seed_and_one_thread():
+    """Seeded, and one intra-op thread: tiny test models gain nothing from two, and lose a lot on a busy CPU."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    yield
+    torch.set_num_threads(threads)

@@ -8,16 +8,6 @@ from flona.networks import (ConditionalUnet1D, ContextFusion, FloorPlanEncoder, 
 TINY = "mobilenetv3_small_050"
 
 
-@pytest.fixture(autouse=True)
-def _seed_and_one_thread():
-    """Seeded, and one intra-op thread: tiny models gain nothing from two, and lose a lot on a busy CPU."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.parametrize("name", [TINY, "resnet10t"])
 def test_group_norm_replaces_every_batch_norm(name):
     enc = ImageEncoder(name, d_model=32, norm="group")

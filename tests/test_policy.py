@@ -16,16 +16,6 @@ TINY = dict(image_size=S, horizon=H, d_model=64, encoder=dict(name="test_efficie
             unet=dict(down_dims=[16, 32], step_embed_dim=32), heads=dict(distance_hidden=[16], pose_hidden=[16]))
 
 
-@pytest.fixture(autouse=True)
-def _seed_and_one_thread():
-    """Seeded, and one intra-op thread: tiny models gain nothing from two, and lose a lot on a busy CPU."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    yield
-    torch.set_num_threads(threads)
-
-
 def tiny_policy(variant="loc", **overrides):
     return FloDiffPolicy(variant=variant, **{**TINY, **overrides})
 

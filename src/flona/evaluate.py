@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from flona.config import CONFIG_DIR, HYDRA_VERSION_BASE, to_dataclass
+from flona.io import atomic_write_json
 from flona.runs import build_loggers, ensure_world, resolve_run_dir, silence_library_noise
 
 
@@ -31,6 +33,18 @@ def make_agent(cfg: DictConfig):
                         num_samples=int(ev.num_samples), device=ev.device)
 
 
+def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
+    """Episodes already in ``run_dir`` are reused only when they come from the very same method and settings."""
+    record = {"experiment": cfg.experiment, "agent": cfg.agent, "ckpt_path": cfg.ckpt_path,
+              **OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["pose", "rollout", "seed"]), resolve=True)}
+    path = run_dir / "evaluation.json"
+    if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
+        if json.loads(path.read_text()) != json.loads(json.dumps(record)):
+            raise ValueError(f"{run_dir} holds episodes of another evaluation ({path}); use a new run dir "
+                             "or evaluation.resume=false to replace them")
+    atomic_write_json(path, record)
+
+
 def evaluate(cfg: DictConfig) -> dict:
     """Roll out the method of ``cfg`` on every test episode; writes DESIGN 1.4's files into the run dir."""
     silence_library_noise()
@@ -49,6 +63,7 @@ def evaluate(cfg: DictConfig) -> dict:
     from flona.evaluation.rollout import evaluate_episodes
 
     ev = cfg.evaluation
+    _check_resumable(run_dir, cfg)
     protocol = to_dataclass(RolloutProtocol, cfg.rollout, "rollout")
     bench = load_benchmark(ds, ev.split, ev.max_episodes)
     agent, pose_source = make_agent(cfg), make_pose_source(cfg.pose)

@@ -35,6 +35,7 @@ def gather(dirs: list[Path], tau_d: str = "0.3", tau_c: str = "50") -> list[dict
             if tau_d not in m.get("sr", {}) or tau_c not in m["sr"][tau_d]:
                 raise ValueError(f"{path}: no SR at tau_d={tau_d}, tau_c={tau_c}")
             rows.append({"run": str(path.parent), "method": m["method"], "settings": _overrides(path.parent),
+                         "grid": {c: (m["sr"][tau_d][c], m["spl"][tau_d][c]) for c in m["sr"][tau_d]},
                          "episodes": m["episodes"], "sr": m["sr"][tau_d][tau_c], "spl": m["spl"][tau_d][tau_c],
                          "collisions": m["mean_collisions"].get(tau_c)})
     return rows
@@ -50,6 +51,17 @@ def table(rows: list[dict], tau_d: str, tau_c: str) -> str:
         "\n".join(lines) + "\n"
 
 
+def grid_table(rows: list[dict], tau_d: str) -> str:
+    """Methods side by side: SR / SPL (%) at ``tau_d`` for every tau_c."""
+    names = [f"{r['method']} {r['settings']}".strip() for r in rows]
+    cs = list(rows[0]["grid"])
+    lines = ["| tau_c | " + " | ".join(names) + " |", "|---|" + "---|" * len(rows)]
+    for c in cs:
+        cells = [f"{r['grid'][c][0]:.1f} / {r['grid'][c][1]:.1f}" if c in r["grid"] else "-" for r in rows]
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    return f"SR / SPL (%) at tau_d = {tau_d} m for each collision budget tau_c\n\n" + "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m flona.report", description=__doc__.splitlines()[0])
     parser.add_argument("dirs", nargs="+", type=Path, help="evaluation run dirs or multirun dirs")
@@ -63,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = gather(args.dirs, args.tau_d, args.tau_c)
     if not rows:
         parser.error(f"no metrics.json under {', '.join(map(str, args.dirs))}")
-    text = table(rows, args.tau_d, args.tau_c)
+    text = table(rows, args.tau_d, args.tau_c) + "\n" + grid_table(rows, args.tau_d)
     if args.out:
         atomic_write_text(args.out, text)
     print(text)

@@ -17,7 +17,7 @@ def silence_library_noise() -> None:
     """Tips and warnings users cannot act on (FACTS 6)."""
     for pattern in (".*LeafSpec.*", ".*does not have many workers.*", ".*log_every_n_steps.*",
                     ".*TracerWarning.*", ".*`isinstance\\(treespec, LeafSpec\\)`.*", ".*Your `IterableDataset` has `__len__`.*",
-                    ".*Checkpoint directory .* exists and is not empty.*", ".*srun.*", ".*Total length of .*"):
+                    ".*exists and is not empty.*", ".*srun.*", ".*Total length of .*"):
         warnings.filterwarnings("ignore", message=pattern)
     for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
         logging.getLogger(name).addFilter(lambda r: "tip" not in r.getMessage().lower()
