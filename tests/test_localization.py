@@ -221,8 +221,11 @@ def test_training_step_runs_and_localize_restores_the_mode():
     images = batches[0]["image"]
     poses = model.localize(images, table)
     assert model.net.training and poses.shape == (len(images), 3)
-    single = model.localize(images[:1], [table])
-    assert np.allclose(single[0], poses[0])  # eval mode: independent of the batch size
+    assert model.localize(images[:1], [table]).shape == (1, 3)
+    # eval mode: the depths (hence the likelihoods) of a frame do not depend on the batch it comes in;
+    # poses are not compared, since argmax ties in a symmetric room may break either way
+    batched, single = model.predict_depths_eval(images), model.predict_depths_eval(images[:1])
+    assert model.net.training and torch.allclose(single[0], batched[0], atol=1e-5)
 
 
 def test_dataset_yields_documented_shapes(micro_world):

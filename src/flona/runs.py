@@ -69,5 +69,9 @@ def build_loggers(cfg: DictConfig) -> list:
     return loggers
 
 
-def build_callbacks(cfg: DictConfig) -> list:
-    return [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+def build_callbacks(cfg: DictConfig, with_logger: bool = True) -> list:
+    """The callbacks named in ``cfg.callbacks`` (the learning-rate monitor only when something logs)."""
+    from lightning.pytorch.callbacks import LearningRateMonitor
+
+    callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+    return [c for c in callbacks if with_logger or not isinstance(c, LearningRateMonitor)]

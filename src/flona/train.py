@@ -24,8 +24,9 @@ def train(cfg: DictConfig) -> dict:
     ensure_world(cfg)
     datamodule = hydra.utils.instantiate(cfg.data)
     model = hydra.utils.instantiate(cfg.model)
-    trainer = hydra.utils.instantiate(cfg.trainer, logger=build_loggers(cfg) or False,
-                                      callbacks=build_callbacks(cfg))
+    loggers = build_loggers(cfg)
+    trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False,
+                                      callbacks=build_callbacks(cfg, with_logger=bool(loggers)))
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
     if trainer.is_global_zero:
