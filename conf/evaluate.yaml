@@ -24,7 +24,7 @@ evaluation:
   max_episodes: null      # null: every test episode (10 per test scene)
   batch_size: 16          # episodes advanced in lockstep: one batched policy call per round
   workers: 0              # simulation worker processes (0: in this process)
-  num_samples: 8          # diffusion samples averaged per plan (the authors' code: 30)
+  num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default)
   device: cpu             # cuda for the policy on a GPU
   plots: 6                # the first k episodes drawn over their floor plans
   resume: true            # keep episodes already written in run_dir

@@ -36,7 +36,7 @@ def make_agent(cfg: DictConfig):
 def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
     """Episodes already in ``run_dir`` are reused only when they come from the very same method and settings."""
     record = {"experiment": cfg.experiment, "agent": cfg.agent, "ckpt_path": cfg.ckpt_path,
-              **OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["pose", "rollout", "seed"]), resolve=True)}
+              "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")}}
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):
