@@ -9,8 +9,8 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from flona.config import CONFIG_DIR, HYDRA_VERSION_BASE, to_dataclass
-from flona.io import atomic_write_json
-from flona.runs import build_loggers, ensure_world, resolve_run_dir, silence_library_noise
+from flona.io import atomic_write_json, read_image
+from flona.runs import build_loggers, ensure_world, log_images, resolve_run_dir, silence_library_noise
 
 
 def make_agent(cfg: DictConfig):
@@ -73,8 +73,13 @@ def evaluate(cfg: DictConfig) -> dict:
                                 seed=int(cfg.seed), resume=bool(ev.resume), plots=int(ev.plots),
                                 progress=bool(ev.progress))
     table = markdown_table(metrics)  # also in run_dir/metrics.md
-    for logger in build_loggers(cfg):
+    loggers = build_loggers(cfg)
+    for logger in loggers:
         logger.log_metrics(scalars(metrics), step=0)
+    plots = run_dir / "plots" / "episodes.png"
+    if plots.is_file():
+        log_images(loggers, {"rollout/episodes": read_image(plots)}, step=0)
+    for logger in loggers:
         logger.save()
     print(table)
     print(f"run dir: {run_dir}")

@@ -75,3 +75,14 @@ def build_callbacks(cfg: DictConfig, with_logger: bool = True) -> list:
 
     callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
     return [c for c in callbacks if with_logger or not isinstance(c, LearningRateMonitor)]
+
+
+def log_images(loggers: list, images: dict, step: int) -> None:
+    """(H, W, 3) uint8 images by key to the loggers that take images (TensorBoard, wandb; CSV does not)."""
+    for logger in loggers:
+        exp = getattr(logger, "experiment", None)
+        for key, image in images.items():
+            if hasattr(exp, "add_image"):  # TensorBoard
+                exp.add_image(key, image, step, dataformats="HWC")
+            elif hasattr(logger, "log_image"):  # wandb
+                logger.log_image(key=key, images=[image], step=step)

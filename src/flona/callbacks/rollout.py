@@ -73,18 +73,12 @@ class RolloutEvaluation(L.Callback):
 
     def _log_images(self, trainer: L.Trainer, metrics: dict, run_dir: Path) -> None:
         from flona.io import read_image
+        from flona.runs import log_images
 
-        heat = sr_heat_map(metrics)
         paths = run_dir / "plots" / "episodes.png"
-        images = {"rollout/sr_grid": heat, **({"rollout/episodes": read_image(paths)} if paths.is_file() else {})}
-        for logger in trainer.loggers:
-            exp = getattr(logger, "experiment", None)
-            for key, image in images.items():
-                if hasattr(exp, "add_image"):  # TensorBoard
-                    exp.add_image(key, image, trainer.global_step, dataformats="HWC")
-                elif hasattr(logger, "log_image"):  # wandb
-                    logger.log_image(key=key, images=[image], step=trainer.global_step)
-
+        images = {"rollout/sr_grid": sr_heat_map(metrics),
+                  **({"rollout/episodes": read_image(paths)} if paths.is_file() else {})}
+        log_images(trainer.loggers, images, trainer.global_step)
 
 def sr_heat_map(metrics: dict) -> np.ndarray:
     """(H, W, 3) uint8 image of SR (%) over tau_d (rows) x tau_c (columns), values written in the cells."""
