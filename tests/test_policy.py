@@ -109,6 +109,18 @@ def test_naive_places_the_chunk_at_its_predicted_pose(monkeypatch):
     torch.testing.assert_close(chunk[:, 0], predicted[:, :2] * 0.045)
 
 
+def test_robot_frame_chunk_is_the_world_chunk_seen_from_the_robot():
+    policy = tiny_policy("loc")
+    batch = make_batch(3)
+    world = policy.predict_action_chunk(batch, generator=seeded())
+    local = policy.predict_action_chunk(batch, generator=seeded(), frame="robot")
+    c, s = torch.cos(batch["yaw"])[:, None], torch.sin(batch["yaw"])[:, None]
+    placed = torch.stack([c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]], -1)
+    torch.testing.assert_close(placed + batch["position"][:, None], world)
+    with pytest.raises(ValueError, match="frame"):
+        policy.predict_action_chunk(batch, frame="map")
+
+
 def test_straight_line_reference_stops_at_the_goal():
     ref = straight_line_reference(torch.tensor([[1.0, 1.0]]), torch.tensor([math.pi / 2]),
                                   torch.tensor([[1.0, 2.0]]), horizon=32, spacing=0.045)

@@ -216,16 +216,18 @@ def test_evaluate_writes_results_resumes_and_recomputes(empty_scene, furnished_s
 
 
 class StraightPolicy(torch.nn.Module):
-    """Stands in for FloDiffPolicy: world waypoints straight ahead along the batch's yaw."""
+    """Stands in for FloDiffPolicy: waypoints straight ahead (robot frame, or world along the batch's yaw)."""
 
     def __init__(self):
         super().__init__()
         self.scale = torch.nn.Parameter(torch.tensor(0.045))
         self.seen = []
 
-    def predict_action_chunk(self, batch, num_samples=1):
+    def predict_action_chunk(self, batch, num_samples=1, frame="world"):
         self.seen.append((self.training, num_samples, {k: tuple(v.shape) for k, v in batch.items()}))
         steps = self.scale * torch.arange(1, 33, dtype=torch.float32)
+        if frame == "robot":
+            return torch.stack([steps, torch.zeros_like(steps)], -1).expand(len(batch["yaw"]), 32, 2)
         direction = torch.stack([torch.cos(batch["yaw"]), torch.sin(batch["yaw"])], -1)
         return batch["position"][:, None] + steps[None, :, None] * direction[:, None]
 

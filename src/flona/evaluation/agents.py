@@ -109,7 +109,8 @@ class LocAStarAgent:
 
 class FloDiffAgent:
     """A FloDiff policy as an agent: builds the training batch contract from the observations and calls
-    ``policy.predict_action_chunk(batch, num_samples=...)``, which returns (B, H_p, 2) world metres.
+    ``policy.predict_action_chunk(batch, num_samples=..., frame="robot")`` ((B, H_p, 2) robot-frame metres)
+    and places the chunk at the observation's pose estimate.
 
     Per episode it keeps the last ``context_size + 1`` prepared frames (oldest first; at the start of an
     episode the oldest is repeated, as the training samples do); floor plans are prepared once per scene.
@@ -171,7 +172,12 @@ class FloDiffAgent:
             self.policy.eval()
         try:
             with torch.no_grad():
-                chunk = self.policy.predict_action_chunk(batch, num_samples=self.num_samples)
+                local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples, frame="robot")
+                # placed at the pose the agent was given, so that the rollout executes exactly the robot-frame
+                # motion (for Naive-FloDiff, whose own pose estimate differs, too)
+                c, s = torch.cos(batch["yaw"])[:, None], torch.sin(batch["yaw"])[:, None]
+                chunk = torch.stack([c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]],
+                                    -1) + batch["position"][:, None]
         finally:
             if was_training:
                 self.policy.train()

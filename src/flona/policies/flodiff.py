@@ -396,14 +396,18 @@ class FloDiffPolicy(L.LightningModule):
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict, num_samples: int = 1, average: bool = True,
-                             generator: torch.Generator | None = None) -> torch.Tensor:
-        """World-frame waypoints in metres: (B, H, 2), or (B, num_samples, H, 2) with ``average=False``.
+                             generator: torch.Generator | None = None, frame: str = "world") -> torch.Tensor:
+        """Waypoints in metres: (B, H, 2), or (B, num_samples, H, 2) with ``average=False``.
 
-        Uses ``position`` and ``yaw`` of the batch to place the chunk (naive: its own predicted pose, the
-        yaw pointing at its predicted heading point). Runs the networks in eval mode whatever the module's mode.
+        ``frame="world"`` places the chunk at ``position`` and ``yaw`` of the batch (naive: at its own
+        predicted pose, the yaw pointing at its predicted heading point); ``frame="robot"`` returns it in
+        the robot frame (x ahead), which is what a robot executes whatever pose it believes it has.
+        Runs the networks in eval mode whatever the module's mode.
         """
         if num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+        if frame not in ("world", "robot"):
+            raise ValueError(f"frame must be 'world' or 'robot', got {frame!r}")
         batch = self._prepare(batch, self._input_keys(training=False))
         net = self.inference_net
         was_training = net.training
@@ -413,6 +417,8 @@ class FloDiffPolicy(L.LightningModule):
             chunk = self._sample(net, enc, num_samples, generator)
         finally:
             net.train(was_training)
+        if frame == "robot":
+            return chunk.mean(dim=1) if average else chunk
         if enc.pose is not None:
             position, heading = enc.pose[:, :2] * self.pose_scale, enc.pose[:, 2:] * self.pose_scale
             yaw = torch.atan2(heading[:, 1] - position[:, 1], heading[:, 0] - position[:, 0])
