@@ -58,7 +58,10 @@ def test_shards_are_disjoint_and_complete(micro_world, cfg):
     parts = [stream.owned_episodes(rank, 2, worker, 2) for rank in range(2) for worker in range(2)]
     flat = np.concatenate(parts)
     assert set(flat.tolist()) == set(range(len(stream._episodes)))
-    assert len(flat) == len(set(flat.tolist())) + (len(flat) - len(stream._episodes))  # only wrap-around repeats
+    # wrap-around padding: every rank draws from as many episodes (even with more ranks than episodes),
+    # so DDP ranks run the same number of steps
+    n = len(stream._episodes)
+    assert [len(stream.owned_episodes(r, n + 1, 0, 1)) for r in range(n + 1)] == [1] * (n + 1)
 
 
 def test_validation_set_is_fixed(micro_world, cfg):

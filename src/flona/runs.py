@@ -46,13 +46,10 @@ def ensure_world(cfg: DictConfig) -> FloNaDataset:
     root = Path(cfg.data.root)
     try:
         return FloNaDataset(root)
-    except DatasetError:
-        if root.exists() and any(p for p in root.iterdir() if p.name != "world.json" and not p.name.startswith(".")) \
-                and not (root / "world.json").is_file():
-            raise
-    print(f"no dataset at {root}: generating world '{cfg.world.name}' there first")
-    gen = cfg.get("generate", {})
-    generate_world(root, cfg.world, seed=gen.get("seed", 0), workers=gen.get("workers", 2))
+    except DatasetError:  # generate_world refuses a folder that holds something other than a world
+        print(f"no dataset at {root}: generating world '{cfg.world.name}' there first")
+        gen = cfg.get("generate", {})
+        generate_world(root, cfg.world, seed=gen.get("seed", 0), workers=gen.get("workers", 2))
     return FloNaDataset(root)
 
 

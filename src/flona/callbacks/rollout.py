@@ -30,7 +30,7 @@ class RolloutEvaluation(L.Callback):
         self.protocol_cfg = OmegaConf.create(protocol or {})
         self.pose_cfg = OmegaConf.create(pose or {"name": "gt"})
         self.plots, self.seed = plots, seed
-        self.last_metrics: dict | None = None
+        self._benchmark = None  # the test episodes and their scenes, loaded on the first rollout
 
     def _due(self, trainer: L.Trainer) -> bool:
         return not trainer.sanity_checking and (trainer.current_epoch + 1) % self.every_n_epochs == 0
@@ -43,7 +43,9 @@ class RolloutEvaluation(L.Callback):
         from flona.evaluation.protocol import RolloutProtocol
         from flona.evaluation.rollout import evaluate_episodes
 
-        bench = load_benchmark(FloNaDataset(self.root), "test", self.max_episodes)
+        if self._benchmark is None:
+            self._benchmark = load_benchmark(FloNaDataset(self.root), "test", self.max_episodes)
+        bench = self._benchmark
         agent = FloDiffAgent(pl_module, context_size=pl_module.hparams.context_size,
                              image_size=pl_module.hparams.image_size, num_samples=self.num_samples,
                              device=pl_module.device)
@@ -65,7 +67,6 @@ class RolloutEvaluation(L.Callback):
             result = self._rollouts(pl_module, trainer.current_epoch)
         pl_module.train(was_training)
         metrics, run_dir = trainer.strategy.broadcast(result, src=0)
-        self.last_metrics = metrics
         for name, value in scalars(metrics).items():
             pl_module.log(name, float(value), rank_zero_only=False, sync_dist=False)
         if trainer.is_global_zero:

@@ -28,7 +28,8 @@ class SegmentStream(IterableDataset):
         self.root, self.cfg, self.split = Path(root), cfg, split
         self.segments_per_episode, self.seed = segments_per_episode, seed
         self.epoch = 0
-        self._episodes = SegmentSampler(FloNaDataset(root), cfg).episodes(split)
+        self.sampler = SegmentSampler(FloNaDataset(root), cfg)  # its trajectory cache travels to the workers
+        self._episodes = self.sampler.episodes(split)
         if not self._episodes:
             raise DatasetError(f"no {split} episodes longer than {cfg.min_offset} frames in {root}")
 
@@ -49,7 +50,7 @@ class SegmentStream(IterableDataset):
         info = get_worker_info()
         worker, workers = (info.id, info.num_workers) if info else (0, 1)
         mine = self.owned_episodes(rank, world, worker, workers)
-        sampler = SegmentSampler(FloNaDataset(self.root), self.cfg)
+        sampler = self.sampler
         draw = np.random.default_rng([self.seed, self.epoch, rank, worker, 1])
         for i in draw.permutation(np.repeat(mine, self.segments_per_episode)):
             scene, k = self._episodes[i]

@@ -4,6 +4,7 @@ write them in the official layout, in parallel worker processes, resumably."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import multiprocessing as mp
 import queue
 import shutil
@@ -138,8 +139,6 @@ def _prepare_root(root: Path, record: dict, overwrite: bool) -> None:
                 raise ValueError(f"{root} is not empty and holds no {L.WORLD_FILE}: refusing to write a world "
                                  "there (choose another out_dir, or overwrite=true to replace its contents)")
         else:
-            import json
-
             if json.loads(world_file.read_text()) == record:
                 return
             if not overwrite:

@@ -163,6 +163,8 @@ class FloDiffAgent:
                 "goal": torch.tensor(np.stack([o.goal for o in observations]), dtype=torch.float32)}
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:
+        from flona.policies.flodiff import rotate
+
         if not observations:
             return []
         device = self._device()
@@ -175,9 +177,7 @@ class FloDiffAgent:
                 local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples, frame="robot")
                 # placed at the pose the agent was given, so that the rollout executes exactly the robot-frame
                 # motion (for Naive-FloDiff, whose own pose estimate differs, too)
-                c, s = torch.cos(batch["yaw"])[:, None], torch.sin(batch["yaw"])[:, None]
-                chunk = torch.stack([c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]],
-                                    -1) + batch["position"][:, None]
+                chunk = rotate(local, batch["yaw"]) + batch["position"][:, None]
         finally:
             if was_training:
                 self.policy.train()
