@@ -50,17 +50,22 @@ def test_distance_in_metres(micro_world):
                                                                        distance_unit="metres"))
     scene, k = sampler.episodes("train")[0]
     s = sampler.sample(scene, k, 0, 20)
-    assert s["distance"] == pytest.approx(20 * 0.045, rel=1e-3)
+    from flona.planning.paths import path_length
+
+    # along the path (frames 0.045 m apart along it; chords at its bends are a little shorter)
+    along = path_length(sampler.trajectory(scene, k)[:21, :2])
+    assert s["distance"] == pytest.approx(along, rel=1e-5)
+    assert along == pytest.approx(20 * 0.045, rel=1e-2)
 
 
 def test_shards_are_disjoint_and_complete(micro_world, cfg):
     stream = SegmentStream(micro_world, cfg, "train", segments_per_episode=2, seed=0)
     parts = [stream.owned_episodes(rank, 2, worker, 2) for rank in range(2) for worker in range(2)]
     flat = np.concatenate(parts)
-    assert set(flat.tolist()) == set(range(len(stream._episodes)))
+    assert set(flat.tolist()) == set(range(len(stream.episode_keys)))
     # wrap-around padding: every rank draws from as many episodes (even with more ranks than episodes),
     # so DDP ranks run the same number of steps
-    n = len(stream._episodes)
+    n = len(stream.episode_keys)
     assert [len(stream.owned_episodes(r, n + 1, 0, 1)) for r in range(n + 1)] == [1] * (n + 1)
 
 

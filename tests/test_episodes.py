@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from flona.data.episodes import EpisodeConfig, heading_points, planning_grid, sample_episode
+from flona.data.episodes import EpisodeConfig, ExpertPlanner, heading_points, sample_episode, sample_recovery
 from flona.planning.grid import free_space
 from flona.scenes import generate_scene, map_frame_for, traversability_map
 
@@ -16,11 +16,11 @@ def scene_maps(layout_cfg, furniture_cfg):
 def test_episodes_collision_free_spaced_and_headed(scene_maps):
     frame, trav = scene_maps
     cfg = EpisodeConfig()
-    grid = planning_grid(trav, frame, cfg)
+    planner = ExpertPlanner(trav, frame, cfg)
     dilated = free_space(trav, cfg.robot_radius, frame.resolution)
     rng = np.random.default_rng(0)
     for _ in range(8):
-        ep = sample_episode(rng, grid, cfg)
+        ep = sample_episode(rng, planner)
         pos = ep.positions
         assert np.linalg.norm(ep.start - ep.goal) >= cfg.min_start_goal_distance
         # every frame, and the straight steps between them, on the map dilated by the robot radius
@@ -49,4 +49,69 @@ def test_unreachable_distance_raises(scene_maps):
     frame, trav = scene_maps
     cfg = EpisodeConfig(min_start_goal_distance=100.0, max_tries=5)
     with pytest.raises(RuntimeError, match="min_start_goal_distance"):
-        sample_episode(np.random.default_rng(0), planning_grid(trav, frame, cfg), cfg)
+        sample_episode(np.random.default_rng(0), ExpertPlanner(trav, frame, cfg))
+
+
+def _clearance(trav, frame, points):
+    """Metres from each point to the nearest obstacle pixel."""
+    import cv2
+
+    dist = cv2.distanceTransform((trav > 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    rows, cols = frame.world_to_index(points)
+    return dist[rows, cols] * frame.resolution
+
+
+def test_clearance_keeps_paths_off_obstacles(scene_maps):
+    frame, trav = scene_maps
+    plain, roomy = EpisodeConfig(), EpisodeConfig(clearance=0.15)
+    gaps = []
+    for cfg in (plain, roomy):
+        rng = np.random.default_rng(3)
+        planner = ExpertPlanner(trav, frame, cfg)
+        eps = [sample_episode(rng, planner) for _ in range(6)]
+        gap = np.concatenate([_clearance(trav, frame, e.positions) for e in eps])
+        assert gap.min() >= cfg.robot_radius - 0.02  # still on the dilated map
+        gaps.append(gap)
+    # the plain paths graze obstacles (radius + 7 cm); with clearance almost no point comes that close
+    assert np.mean(gaps[0] < 0.25) > 0.1
+    assert np.mean(gaps[1] < 0.25) < 0.02
+
+
+def test_recovery_episode_starts_off_path_and_follows_the_expert_planner(scene_maps):
+    frame, trav = scene_maps
+    cfg = EpisodeConfig(clearance=0.1, recovery_per_episode=1, recovery_offset=0.3, recovery_yaw=90.0,
+                        recovery_frames=40)
+    planner = ExpertPlanner(trav, frame, cfg)
+    rng = np.random.default_rng(5)
+    expert = sample_episode(rng, planner)
+    turned = 0
+    for _ in range(6):
+        drawn = sample_recovery(rng, planner, expert)
+        assert drawn is not None
+        rec, whole = drawn
+        assert 2 <= len(rec.positions) <= min(cfg.recovery_frames, whole)
+        start = rec.positions[0]
+        assert np.linalg.norm(expert.positions - start, axis=1).min() <= cfg.recovery_offset + 1e-6
+        assert planner.grid.is_free(start)
+        # the label of the off-path pose is the expert planner's path from it to the episode's goal
+        from flona.planning.paths import resample
+
+        path = resample(planner.path(start, expert.goal), cfg.frame_spacing)
+        assert np.allclose(rec.positions, path[:len(rec.positions)]) and whole == len(path)
+        # the first frame looks along the drawn heading, off the path by at most recovery_yaw
+        traj = rec.as_array()
+        yaw0 = np.arctan2(traj[0, 3] - traj[0, 1], traj[0, 2] - traj[0, 0])
+        path_yaw = rec.yaws[1]
+        off = abs(np.degrees(np.angle(np.exp(1j * (yaw0 - path_yaw)))))
+        assert off <= cfg.recovery_yaw + 25  # the path's own bend over the first frames adds a little
+        turned += off > 20
+    assert turned >= 2
+
+
+def test_bad_recovery_and_clearance_values_name_the_key():
+    with pytest.raises(ValueError, match="clearance"):
+        EpisodeConfig(clearance=-0.1)
+    with pytest.raises(ValueError, match="recovery"):
+        EpisodeConfig(recovery_yaw=270.0)
+    with pytest.raises(ValueError, match="recovery_frames"):
+        EpisodeConfig(recovery_frames=1)

@@ -4,9 +4,13 @@ root: ${paths.data_dir}/${world.name}   # with no dataset here, train/evaluate g
 context_size: 3            # past frames besides the current one
 horizon: 32                # H_p predicted positions
 image_size: 96             # frames and floor plan resized to image_size^2
-goal_min_offset: null      # frames ahead of t; null = horizon
+goal_min_offset: 1         # frames ahead of t (targets held at a closer goal: arrival is learned); paper: null = horizon
 goal_max_offset: null      # null = up to the end of the episode
 distance_unit: frames      # frames (the authors' label) | metres
+recovery_episodes: true    # also draw from the world's off-path episodes (paper: false)
+recovery_share: 0.25       # share of each epoch's samples drawn from them
+recovery_start_prob: 0.5   # of those, the share at their turned, displaced first frame
+inputs: ${oc.select:model.inputs,null}   # the policy's input settings (one builder for training and rollouts)
 batch_size: 32
 num_workers: 2
 segments_per_episode: 8    # samples drawn from every training episode per epoch

@@ -39,8 +39,18 @@ heads:
   detach_pose: false     # naive: true stops the diffusion gradient through the predicted pose
 normalizer:              # robot-frame waypoints / spacing -> per-step deltas -> [-1, 1] from [low, high]
   spacing: 0.045
-  low: [-2.5, -4.0]
+  low: [-2.5, -4.0]      # the authors' range (used when fit is false)
   high: [5.0, 4.0]
+  fit: true              # low/high from the training data's steps (paper recipe: false)
+  fit_margin: 0.1
+inputs:                  # how flona.data.inputs.PolicyInputs builds the inputs, in training and rollouts alike
+  condition: relative    # relative: goal in the robot frame + floor-plan route | absolute: world coordinates (paper)
+  route_points: 8        # route cue: A* on the floor plan (walls only) from the pose to the goal, the next
+  route_spacing: 0.25    #   route_points points every route_spacing metres in the robot frame (0 points: none)
+  route_radius: 0.18     # metres: the floor plan shrunk by the robot radius for the route
+  route_clearance: 0.1   # metres beyond it kept from walls where there is room
+  route_cell: 0.05       # metres
+  look_ahead: 0.27       # metres: heading point ahead of the pose where the data has none (rollouts)
 diffusion:
   num_train_timesteps: 10
   beta_schedule: squaredcos_cap_v2
@@ -52,16 +62,16 @@ loss_weights:
   distance: 0.001
   pose: 0.005            # naive only
 optimizer:
-  lr: 1.0e-4
+  lr: 3.0e-4             # paper: 1e-4
   weight_decay: 0.01
   betas: [0.9, 0.999]
   fused: true            # fused AdamW kernel (CPU and CUDA)
 lr_scheduler:
-  name: constant         # constant (paper) | cosine (authors' code)
-  warmup_epochs: 4       # cosine only
-  min_lr_ratio: 0.0
+  name: cosine           # cosine with warm-up (authors' code) | constant (paper)
+  warmup_epochs: 1       # cosine only (authors' code: 4)
+  min_lr_ratio: 0.05
 ema:
-  enabled: false         # true: validate and predict with the EMA weights (NoMaD)
+  enabled: true          # validate and predict with the EMA weights (NoMaD); paper recipe: false
   power: 0.75
   inv_gamma: 1.0
   max_decay: 0.9999

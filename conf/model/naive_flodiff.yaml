@@ -4,3 +4,5 @@ defaults:
   - flodiff_base
   - _self_
 variant: naive
+inputs:
+  condition: absolute    # it conditions on its own predicted pose, in world coordinates

@@ -35,6 +35,12 @@ episodes:
   planning_cell: 0.05        # metres; A* grid
   smooth: true               # shortcut the grid path where the straight line stays free
   max_tries: 200
+  clearance: 0.1             # metres beyond the radius kept from obstacles where the passage allows (paper: 0)
+  clearance_weight: 4.0      # extra cost of a cell with no spare clearance, per metre of path
+  recovery_per_episode: 3    # off-path episodes per training episode (paper: 0): a pose beside the path
+  recovery_offset: 0.3       #   up to this many metres sideways,
+  recovery_yaw: 90.0         #   turned up to this many degrees away from the path,
+  recovery_frames: 48        #   and the expert's way back from there, this many frames long
 camera:
   height: 0.85               # metres
   fov: 45.0                  # degrees: the paper's 45; the authors' code renders 90

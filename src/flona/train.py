@@ -24,6 +24,8 @@ def train(cfg: DictConfig) -> dict:
     ensure_world(cfg)
     datamodule = hydra.utils.instantiate(cfg.data)
     model = hydra.utils.instantiate(cfg.model)
+    if getattr(model, "normalizer_cfg", None) is not None and model.normalizer_cfg.fit and cfg.ckpt_path is None:
+        model.fit_normalizer(datamodule.training_waypoints())  # a resumed run restores it from the checkpoint
     loggers = build_loggers(cfg)
     trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False,
                                       callbacks=build_callbacks(cfg, with_logger=bool(loggers)))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -10,6 +11,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset, get_worker_info
 
+from flona.config import to_dataclass
+from flona.data.inputs import InputConfig
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.data.segments import SegmentConfig, SegmentSampler
 
@@ -22,26 +25,38 @@ def _rank_and_world() -> tuple[int, int]:
 
 class SegmentStream(IterableDataset):
     """One epoch of samples: each epoch shuffles the episodes, shards them over DDP ranks and loader
-    workers, and draws ``segments_per_episode`` random segments of every episode it owns."""
+    workers, and draws ``segments_per_episode`` random segments of every expert episode it owns; off-path
+    episodes share ``recovery_share`` of the epoch's samples between them."""
 
     def __init__(self, root: str | Path, cfg: SegmentConfig, split: str, segments_per_episode: int, seed: int):
         self.root, self.cfg, self.split = Path(root), cfg, split
         self.segments_per_episode, self.seed = segments_per_episode, seed
         self.epoch = 0
         self.sampler = SegmentSampler(FloNaDataset(root), cfg)  # its trajectory cache travels to the workers
-        self._episodes = self.sampler.episodes(split)
-        if not self._episodes:
+        self.episode_keys = self.sampler.episodes(split)
+        if not self.episode_keys:
             raise DatasetError(f"no {split} episodes longer than {cfg.min_offset} frames in {root}")
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
+    def segment_counts(self) -> np.ndarray:
+        """(episodes,) samples of each episode in the current epoch (off-path ones rounded at random)."""
+        off = np.array([key in self.sampler.recovery for key in self.episode_keys])
+        counts = np.full(len(off), self.segments_per_episode, np.int64)
+        share = self.cfg.recovery_share
+        if off.any() and (~off).any():
+            per = self.segments_per_episode * (~off).sum() * share / (1.0 - share) / off.sum()
+            rng = np.random.default_rng([self.seed, self.epoch, 2])
+            counts[off] = np.floor(per + rng.random(off.sum())).astype(np.int64)
+        return counts
+
     def __len__(self) -> int:  # samples per epoch on this rank (for progress bars)
-        return math.ceil(len(self._episodes) / _rank_and_world()[1]) * self.segments_per_episode
+        return math.ceil(int(self.segment_counts().sum()) / _rank_and_world()[1])
 
     def owned_episodes(self, rank: int, world: int, worker: int, workers: int) -> np.ndarray:
         """Indices of the episodes this (rank, loader worker) draws from in the current epoch."""
-        order = np.random.default_rng([self.seed, self.epoch]).permutation(len(self._episodes))
+        order = np.random.default_rng([self.seed, self.epoch]).permutation(len(self.episode_keys))
         per_rank = math.ceil(len(order) / world)  # wrap around so that every rank gets as many samples
         return np.resize(order, per_rank * world)[rank::world][worker::workers]
 
@@ -52,9 +67,9 @@ class SegmentStream(IterableDataset):
         mine = self.owned_episodes(rank, world, worker, workers)
         sampler = self.sampler
         draw = np.random.default_rng([self.seed, self.epoch, rank, worker, 1])
-        for i in draw.permutation(np.repeat(mine, self.segments_per_episode)):
-            scene, k = self._episodes[i]
-            t, g = sampler.draw_indices(draw, len(sampler.trajectory(scene, k)))
+        for i in draw.permutation(np.repeat(mine, self.segment_counts()[mine])):
+            scene, k = self.episode_keys[i]
+            t, g = sampler.draw_indices(draw, len(sampler.trajectory(scene, k)), sampler.recovery.get((scene, k)))
             yield sampler.sample(scene, k, t, g)
 
 
@@ -62,6 +77,7 @@ class FixedSegments(Dataset):
     """A fixed, seeded set of samples (validation on held-out scenes)."""
 
     def __init__(self, root: str | Path, cfg: SegmentConfig, split: str, num_samples: int, seed: int):
+        cfg = dataclasses.replace(cfg, recovery_episodes=False)  # validation: expert episodes only
         self.sampler = SegmentSampler(FloNaDataset(root), cfg)
         episodes = self.sampler.episodes(split)
         if not episodes:
@@ -82,12 +98,16 @@ class FixedSegments(Dataset):
 class FloNaDataModule(L.LightningDataModule):
     def __init__(self, root: str, context_size: int = 3, horizon: int = 32, image_size: int = 96,
                  goal_min_offset: int | None = None, goal_max_offset: int | None = None,
-                 distance_unit: str = "frames", batch_size: int = 32, num_workers: int = 2,
+                 distance_unit: str = "frames", recovery_episodes: bool = False, recovery_share: float = 0.25,
+                 recovery_start_prob: float = 0.5,
+                 inputs: dict | None = None, batch_size: int = 32, num_workers: int = 2,
                  segments_per_episode: int = 8, val_samples: int = 256, train_split: str = "train",
                  val_split: str = "test", seed: int = 0, pin_memory: bool = False):
         super().__init__()
         self.root = Path(root)
-        self.cfg = SegmentConfig(context_size, horizon, image_size, goal_min_offset, goal_max_offset, distance_unit)
+        self.cfg = SegmentConfig(context_size, horizon, image_size, goal_min_offset, goal_max_offset, distance_unit,
+                                 recovery_episodes, recovery_share, recovery_start_prob,
+                                 to_dataclass(InputConfig, inputs or {}, "model.inputs"))
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
         self.segments_per_episode, self.val_samples = segments_per_episode, val_samples
         self.train_split, self.val_split, self.seed = train_split, val_split, seed
@@ -98,6 +118,20 @@ class FloNaDataModule(L.LightningDataModule):
         if self.train_set is None:
             self.train_set = SegmentStream(self.root, self.cfg, self.train_split, self.segments_per_episode, self.seed)
             self.val_set = FixedSegments(self.root, self.cfg, self.val_split, self.val_samples, self.seed + 1)
+
+    def training_waypoints(self, num_samples: int = 4096) -> torch.Tensor:
+        """(N, H_p, 2) robot-frame waypoint labels (metres) of samples drawn as training draws them, read
+        without images (to fit the action normaliser)."""
+        self.setup()
+        stream = self.train_set
+        rng = np.random.default_rng([self.seed, 7])
+        out = []
+        for i in rng.integers(0, len(stream.episode_keys), num_samples):
+            scene, k = stream.episode_keys[i]
+            s = stream.sampler
+            t, g = s.draw_indices(rng, len(s.trajectory(scene, k)), s.recovery.get((scene, k)))
+            out.append(s.labels(scene, k, t, g)[2])
+        return torch.from_numpy(np.stack(out))
 
     def _loader(self, dataset, **kwargs) -> DataLoader:
         return DataLoader(dataset, batch_size=self.batch_size, num_workers=self.num_workers,

@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from flona.config import to_dataclass
 from flona.data import layout as L
-from flona.data.episodes import EpisodeConfig, planning_grid, sample_episode
+from flona.data.episodes import EpisodeConfig, ExpertPlanner, sample_episode, sample_recovery
 from flona.data.writer import SceneWriter, is_complete, write_floor_shapes
 from flona.io import atomic_write_json
 from flona.scenes import SIZE_CLASSES, FurnitureConfig, LayoutConfig, floor_plan, generate_scene, map_frame_for
@@ -102,32 +102,53 @@ def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, r
     frame = map_frame_for(scene, spec.maps.resolution, spec.maps.margin)
     plan = floor_plan(scene, frame, spec.maps.obstacle_band)
     trav = traversability_map(scene, frame, spec.maps.obstacle_band)
-    grid = planning_grid(trav, frame, spec.episodes)
+    planner = ExpertPlanner(trav, frame, spec.episodes)
     rng = np.random.default_rng([task.seed, 1])
+    recovery_rng = np.random.default_rng([task.seed, 2])  # its own stream: expert episodes do not depend on it
     writer = SceneWriter(root, scenes_dir, task.split, task.name)
     writer.write_maps(plan, trav)
-    pairs, images = [], 0
+    pairs, recovery, images = [], [], 0
+    experts = [sample_episode(rng, planner) for _ in range(task.episodes)]
+    if task.split == "train":
+        for expert in experts:
+            for _ in range(spec.episodes.recovery_per_episode):
+                if (drawn := sample_recovery(recovery_rng, planner, expert)) is not None:
+                    recovery.append((drawn, expert))
     with SimWorld(spec.camera) as world:
         world.load_scene(scene)
-        for k in range(task.episodes):
-            episode = sample_episode(rng, grid, spec.episodes)
+        for k, episode in enumerate(experts + [r for (r, _), _ in recovery]):
             traj = episode.as_array()
             frames = [world.render(x, y, yaw) for (x, y), yaw in zip(episode.positions, episode.yaws)]
             n = writer.write_episode(k, traj, frames)
             images += n
-            pairs.append({"traj": k, "start": traj[0, :2].tolist(), "start_yaw": float(episode.yaws[0]),
-                          "goal": traj[-1, :2].tolist(), "shortest_path_length": episode.length})
+            if k < len(experts):
+                pairs.append(_pair(k, episode))
             if report:
                 report(1, n)
+    if task.split == "test":  # more evaluation pairs than rendered episodes: start, goal and expert path only
+        while len(pairs) < spec.test_pairs_per_scene:
+            episode = sample_episode(rng, planner)
+            pairs.append(_pair(len(pairs), episode, with_path=True))
     writer.write_json(L.SCENE_META_FILE, {
         "name": task.name, "split": task.split, "size_class": task.size_class, "seed": task.seed,
         "area_m2": scene.area, "resolution": frame.resolution, "map_shape": [frame.height, frame.width],
         "camera": dataclasses.asdict(spec.camera), "episodes": dataclasses.asdict(spec.episodes),
+        "recovery_trajs": {str(len(experts) + i): {"goal": expert.goal.tolist(), "frames_to_goal": whole}
+                           for i, ((_, whole), expert) in enumerate(recovery)},
         "obstacle_band": list(spec.maps.obstacle_band), "scene": scene.to_dict()})
     if task.split == "test":
         writer.write_json(L.TEST_EPISODES_FILE, pairs[:spec.test_pairs_per_scene])
     writer.commit()
     return {"name": task.name, "side": frame.width, "images": images}
+
+
+def _pair(k: int, episode, with_path: bool = False) -> dict:
+    """A fixed evaluation pair; pairs without a rendered episode carry their expert path (every 6th frame)."""
+    pair = {"traj": k, "start": episode.positions[0].tolist(), "start_yaw": float(episode.yaws[0]),
+            "goal": episode.positions[-1].tolist(), "shortest_path_length": episode.length}
+    if with_path:
+        pair["expert_path"] = np.round(episode.positions[::6], 4).tolist()
+    return pair
 
 
 def _prepare_root(root: Path, record: dict, overwrite: bool) -> None:

@@ -154,6 +154,11 @@ class FloNaDataset:
         """Generator metadata (``scene.json``: resolution, camera, scene description) or None."""
         return self._json(name, L.SCENE_META_FILE)
 
+    def recovery_episodes(self, name: str) -> dict[int, dict]:
+        """The scene's off-path episodes (``scene.json``; the official data has none): traj id ->
+        ``{"goal": [x, y] metres, "frames_to_goal": frames of the whole way from its start to that goal}``."""
+        return {int(k): v for k, v in (self.scene_meta(name) or {}).get("recovery_trajs", {}).items()}
+
     def test_episodes(self, name: str) -> list[dict] | None:
         """Fixed evaluation pairs ``[{traj, start, start_yaw, goal, shortest_path_length}]`` or None."""
         return self._json(name, L.TEST_EPISODES_FILE)

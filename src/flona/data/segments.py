@@ -1,21 +1,23 @@
 """Training samples from expert episodes: a random frame t, its context, the next H_p positions as
 the action target and a goal resampled at random further along the same episode (FACTS 1, 2).
 
-A sample is a dict of arrays (the batch contract of the policies, before collation):
-``obs_images`` (C+1, 3, S, S), ``floor_plan`` (3, S, S), ``position`` (2,) m, ``yaw`` () rad,
-``heading_point`` (2,) m, ``goal`` (2,) m, ``waypoints`` (H_p, 2) m in the robot frame at t,
-``distance`` () frames or metres to the goal.
+Off-path episodes of generated worlds (``FloNaDataset.recovery_episodes``) start beside the expert
+path, turned away from it; their samples keep the goal of the episode they came from.
+
+A sample is the policy's input keys (``data.inputs.PolicyInputs``) and its labels: ``waypoints``
+(H_p, 2) m in the robot frame at t, held at the goal once it is reached, and ``distance`` () frames
+or metres to the goal.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from flona.data.episodes import trajectory_yaws
+from flona.data.inputs import InputConfig, PolicyInputs, to_robot_frame
 from flona.data.reader import FloNaDataset
-from flona.data.transforms import prepare_image
 
 
 @dataclass(frozen=True)
@@ -26,41 +28,52 @@ class SegmentConfig:
     goal_min_offset: int | None = None  # frames ahead of t; None = horizon
     goal_max_offset: int | None = None  # None = up to the end of the episode
     distance_unit: str = "frames"  # frames (the authors' code) | metres (along the path)
+    recovery_episodes: bool = False  # also draw from the off-path episodes of generated worlds
+    recovery_share: float = 0.25  # share of an epoch's samples drawn from off-path episodes
+    recovery_start_prob: float = 0.5  # of an off-path episode's samples, the share at its turned first frame
+    inputs: InputConfig = field(default_factory=InputConfig)
 
     def __post_init__(self):
         if self.context_size < 0 or self.horizon < 1 or self.image_size < 16:
             raise ValueError("data: context_size >= 0, horizon >= 1 and image_size >= 16 are required")
         if self.distance_unit not in ("frames", "metres"):
             raise ValueError(f"data.distance_unit must be 'frames' or 'metres', got {self.distance_unit!r}")
+        if self.min_offset < 1:
+            raise ValueError(f"data.goal_min_offset must be >= 1, got {self.goal_min_offset}")
         if self.goal_max_offset is not None and self.goal_max_offset < self.min_offset:
             raise ValueError(f"data.goal_max_offset ({self.goal_max_offset}) < goal_min_offset ({self.min_offset})")
+        if not 0.0 <= self.recovery_start_prob <= 1.0:
+            raise ValueError(f"data.recovery_start_prob must lie in [0, 1], got {self.recovery_start_prob}")
+        if not 0.0 <= self.recovery_share < 1.0:
+            raise ValueError(f"data.recovery_share must lie in [0, 1), got {self.recovery_share}")
 
     @property
     def min_offset(self) -> int:
         return self.horizon if self.goal_min_offset is None else self.goal_min_offset
 
 
-def to_robot_frame(points: np.ndarray, position: np.ndarray, yaw: float) -> np.ndarray:
-    """(..., 2) world metres -> robot frame at (position, yaw): R(-yaw) (p - position)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    d = np.asarray(points) - position
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
-
-
 class SegmentSampler:
-    """Draws samples from one dataset; floor plans are prepared once per scene and kept."""
+    """Draws samples from one dataset; trajectories, floor plans and route grids are kept once read."""
 
     def __init__(self, dataset: FloNaDataset, cfg: SegmentConfig):
         self.ds, self.cfg = dataset, cfg
-        self._plans: dict[str, np.ndarray] = {}
+        self.inputs = PolicyInputs(cfg.inputs, cfg.image_size)
         self._trajs: dict[tuple[str, int], np.ndarray] = {}
+        self._maps: dict[str, tuple[np.ndarray, object]] = {}
+        self.recovery: dict[tuple[str, int], dict] = {}  # off-path episode -> its goal and frames to it
 
     def episodes(self, split: str) -> list[tuple[str, int]]:
-        """(scene, traj id) of every episode of ``split`` long enough for one sample."""
+        """(scene, traj id) of every episode of ``split`` long enough for one sample (off-path episodes
+        too with ``recovery_episodes``)."""
         out = []
         for entry in self.ds.scenes(split):
+            recovery = self.ds.recovery_episodes(entry.name)
             for k in self.ds.trajectory_ids(entry.name):
-                if len(self.trajectory(entry.name, k)) > self.cfg.min_offset:
+                if k in recovery:
+                    if self.cfg.recovery_episodes and len(self.trajectory(entry.name, k)) > 1:
+                        self.recovery[(entry.name, k)] = recovery[k]
+                        out.append((entry.name, k))
+                elif len(self.trajectory(entry.name, k)) > self.cfg.min_offset:
                     out.append((entry.name, k))
         return out
 
@@ -69,36 +82,50 @@ class SegmentSampler:
             self._trajs[(scene, k)] = self.ds.trajectory(scene, k)
         return self._trajs[(scene, k)]
 
-    def floor_plan(self, scene: str) -> np.ndarray:
-        if scene not in self._plans:
-            self._plans[scene] = prepare_image(self.ds.floor_plan(scene), self.cfg.image_size, square="pad")
-        return self._plans[scene]
+    def scene_map(self, scene: str):
+        """(floor plan (H, W) uint8, its MapFrame), read once."""
+        if scene not in self._maps:
+            self._maps[scene] = (self.ds.floor_plan(scene), self.ds.map_frame(scene))
+        return self._maps[scene]
 
-    def draw_indices(self, rng: np.random.Generator, length: int) -> tuple[int, int]:
-        """(t, goal index) with the goal between min and max offset ahead of t, inside the episode."""
+    def draw_indices(self, rng: np.random.Generator, length: int, recovery: dict | None = None) -> tuple[int, int]:
+        """(t, goal index) with the goal between min and max offset ahead of t, inside the episode. An
+        off-path episode's goal is its own (index ``frames_to_goal - 1``, possibly beyond its frames)."""
+        if recovery is not None:
+            last = int(recovery["frames_to_goal"]) - 1
+            # the targets must lie on the frames there are, unless the goal is among them
+            latest = length - 1 if last <= length - 1 else max(0, length - 1 - self.cfg.horizon)
+            t = 0 if rng.random() < self.cfg.recovery_start_prob else int(rng.integers(0, latest + 1))
+            return t, last
         lo = self.cfg.min_offset
         t = int(rng.integers(0, length - lo))
         hi = length - 1 - t if self.cfg.goal_max_offset is None else min(self.cfg.goal_max_offset, length - 1 - t)
         return t, t + int(rng.integers(lo, hi + 1))
 
-    def sample(self, scene: str, k: int, t: int, g: int) -> dict[str, np.ndarray]:
+    def labels(self, scene: str, k: int, t: int, g: int) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """(yaw at t, goal (2,) m, waypoints (H_p, 2) robot-frame m, distance) of one sample, without images."""
         cfg, traj = self.cfg, self.trajectory(scene, k)
         T = len(traj)
+        recovery = self.recovery.get((scene, k))
+        goal = np.asarray(recovery["goal"], np.float64) if recovery is not None else traj[g, :2]
         yaw = float(trajectory_yaws(traj[t:t + 1])[0])
-        future = traj[np.minimum(np.arange(t + 1, t + 1 + cfg.horizon), T - 1), :2]
-        context = [max(i, 0) for i in range(t - cfg.context_size, t + 1)]
-        frames = np.stack([prepare_image(self.ds.frame(scene, k, i), cfg.image_size) for i in context])
+        future = traj[np.minimum(np.arange(t + 1, t + 1 + cfg.horizon), min(g, T - 1)), :2]
         if cfg.distance_unit == "frames":
             distance = float(g - t)
-        else:
+        elif g < T:
             distance = float(np.linalg.norm(np.diff(traj[t:g + 1, :2], axis=0), axis=1).sum())
-        return {
-            "obs_images": frames,
-            "floor_plan": self.floor_plan(scene),
-            "position": traj[t, :2].astype(np.float32),
-            "yaw": np.float32(yaw),
-            "heading_point": traj[t, 2:4].astype(np.float32),
-            "goal": traj[g, :2].astype(np.float32),
-            "waypoints": to_robot_frame(future, traj[t, :2], yaw).astype(np.float32),
-            "distance": np.float32(distance),
-        }
+        else:  # an off-path episode whose goal lies beyond its frames: frames are spaced evenly
+            spacing = float(np.linalg.norm(np.diff(traj[:, :2], axis=0), axis=1).mean())
+            distance = (g - t) * spacing
+        return yaw, goal, to_robot_frame(future, traj[t, :2], yaw).astype(np.float32), distance
+
+    def sample(self, scene: str, k: int, t: int, g: int) -> dict[str, np.ndarray]:
+        traj = self.trajectory(scene, k)
+        yaw, goal, waypoints, distance = self.labels(scene, k, t, g)
+        context = [max(i, 0) for i in range(t - self.cfg.context_size, t + 1)]
+        frames = np.stack([self.inputs.frame(self.ds.frame(scene, k, i)) for i in context])
+        plan, frame = self.scene_map(scene)
+        sample = self.inputs(scene, plan, frame, frames, traj[t, :2], yaw, goal, heading_point=traj[t, 2:4])
+        sample["waypoints"] = waypoints
+        sample["distance"] = np.float32(distance)
+        return sample

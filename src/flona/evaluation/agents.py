@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-from flona.data.transforms import prepare_image
+from flona.data.inputs import InputConfig, PolicyInputs
 from flona.evaluation.rollout import Observation
 from flona.planning.grid import PlanningGrid, free_space
 from flona.planning.paths import plan_path, resample
@@ -108,27 +108,27 @@ class LocAStarAgent:
 
 
 class FloDiffAgent:
-    """A FloDiff policy as an agent: builds the training batch contract from the observations and calls
+    """A FloDiff policy as an agent: builds the policy's inputs with the same ``PolicyInputs`` as its
+    training samples (settings from the checkpoint, ``policy.inputs_cfg``), calls
     ``policy.predict_action_chunk(batch, num_samples=..., frame="robot")`` ((B, H_p, 2) robot-frame metres)
     and places the chunk at the observation's pose estimate.
 
     Per episode it keeps the last ``context_size + 1`` prepared frames (oldest first; at the start of an
-    episode the oldest is repeated, as the training samples do); floor plans are prepared once per scene.
-    ``heading_point`` is ``look_ahead`` metres ahead of the estimate along its yaw (the data's look-at point).
+    episode the oldest is repeated, as the training samples do).
     """
 
     uses_images = True
 
     def __init__(self, policy, context_size: int = 3, image_size: int = 96, num_samples: int = 30,
-                 look_ahead: float = 0.27, device: torch.device | str | None = None):
+                 device: torch.device | str | None = None):
         if context_size < 0 or image_size < 16 or num_samples < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16 and num_samples >= 1 required, "
                              f"got {context_size}, {image_size}, {num_samples}")
         self.policy, self.context_size, self.image_size = policy, context_size, image_size
-        self.num_samples, self.look_ahead = num_samples, look_ahead
+        self.num_samples = num_samples
         self.device = torch.device(device) if device is not None else None
+        self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
         self._frames: dict[int, deque] = {}
-        self._plans: dict[str, torch.Tensor] = {}
 
     def _device(self) -> torch.device:
         if self.device is not None:
@@ -136,31 +136,22 @@ class FloDiffAgent:
         params = next(iter(self.policy.parameters()), None) if hasattr(self.policy, "parameters") else None
         return params.device if params is not None else torch.device("cpu")
 
-    def _context(self, obs: Observation) -> torch.Tensor:
+    def _context(self, obs: Observation) -> np.ndarray:
         if obs.image is None:
             raise ValueError(f"FloDiffAgent needs the current frame, observation {obs.key} has none")
         if obs.new_episode or obs.key not in self._frames:
             self._frames[obs.key] = deque(maxlen=self.context_size + 1)
         frames = self._frames[obs.key]
         for image in [*obs.recent_frames, obs.image]:
-            frames.append(torch.from_numpy(prepare_image(image, self.image_size, square="crop")))
+            frames.append(self.inputs.frame(image))
         kept = list(frames)
-        return torch.stack([kept[0]] * (self.context_size + 1 - len(kept)) + kept)
-
-    def _floor_plan(self, obs: Observation) -> torch.Tensor:
-        if obs.scene not in self._plans:
-            self._plans[obs.scene] = torch.from_numpy(prepare_image(obs.floor_plan, self.image_size, square="pad"))
-        return self._plans[obs.scene]
+        return np.stack([kept[0]] * (self.context_size + 1 - len(kept)) + kept)
 
     def batch(self, observations: list[Observation]) -> dict[str, torch.Tensor]:
-        """The policy's input keys (shapes in common.md) on the CPU."""
-        position = torch.tensor(np.stack([o.position for o in observations]), dtype=torch.float32)
-        yaw = torch.tensor([o.yaw for o in observations], dtype=torch.float32)
-        ahead = torch.stack([torch.cos(yaw), torch.sin(yaw)], -1) * self.look_ahead
-        return {"obs_images": torch.stack([self._context(o) for o in observations]),
-                "floor_plan": torch.stack([self._floor_plan(o) for o in observations]),
-                "position": position, "yaw": yaw, "heading_point": position + ahead,
-                "goal": torch.tensor(np.stack([o.goal for o in observations]), dtype=torch.float32)}
+        """The policy's input keys (see ``flona.data.inputs``) on the CPU."""
+        samples = [self.inputs(o.scene, o.floor_plan, o.map_frame, self._context(o), o.position, o.yaw, o.goal)
+                   for o in observations]
+        return {key: torch.from_numpy(np.stack([s[key] for s in samples])) for key in samples[0]}
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:
         from flona.policies.flodiff import rotate

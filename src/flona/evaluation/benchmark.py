@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.evaluation.episode import EpisodeSpec
 from flona.evaluation.rollout import SceneAssets
@@ -38,7 +40,8 @@ def load_benchmark(ds: FloNaDataset, split: str = "test", max_episodes: int | No
         cameras.add(tuple(sorted(meta["camera"].items())))
         specs = []
         for p in pairs:
-            expert = ds.trajectory(entry.name, p["traj"])[:, :2]
+            expert = (np.asarray(p["expert_path"], float) if "expert_path" in p
+                      else ds.trajectory(entry.name, p["traj"])[:, :2])
             specs.append(EpisodeSpec(entry.name, int(p["traj"]), (*p["start"], float(p["start_yaw"])),
                                      tuple(p["goal"]), float(p["shortest_path_length"]), expert_path=expert))
         per_scene.append(specs)

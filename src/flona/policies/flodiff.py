@@ -1,11 +1,16 @@
 """FloDiff: the floor-plan conditioned diffusion policy (Naive-FloDiff, Loc-FloDiff, Loc-Diff by ``variant``).
 
-Batch contract (B = batch, C = context_size, S = image_size, H = horizon):
+Batch contract (B = batch, C = context_size, S = image_size, H = horizon, R = route points), as built by
+``flona.data.inputs.PolicyInputs`` for training and rollouts alike:
   obs_images (B, C+1, 3, S, S) normalised frames, oldest first; floor_plan (B, 3, S, S);
   position (B, 2) world metres; yaw (B,) rad; heading_point (B, 2) world metres; goal (B, 2) world metres;
+  goal_vector (B, 3) and route (B, R, 2) robot-frame, scaled to about 1 (``inputs.condition=relative``);
   waypoints (B, H, 2) robot-frame metres (training / validation); distance (B,) label units (frames).
-Variants: ``naive`` predicts its pose with f_p and conditions on that prediction; ``loc`` conditions on
-the given pose; ``loc_diff`` conditions on the given pose with the floor-plan token masked.
+Conditioning (``inputs.condition``): ``absolute`` (the paper) puts [position, goal, heading point] in
+``pose_scale`` units into c_t; ``relative`` puts the goal in the robot frame and the floor-plan route ahead.
+Variants: ``naive`` predicts its pose with f_p and conditions on that prediction (absolute only); ``loc``
+conditions on the given pose; ``loc_diff`` masks everything that comes from the floor plan (its token and
+the route cue).
 Validation ADE/FDE compare the sampled chunk with the expert waypoints in the robot frame, i.e. the
 action itself (for loc variants the same distances as in the world frame; naive's world placement would
 add its pose error, reported separately as val/pose_error).
@@ -27,6 +32,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import nn
 
 from flona.config import to_dataclass
+from flona.data.inputs import InputConfig
 from flona.networks import ConditionalUnet1D, ContextFusion, FloorPlanEncoder, MLPHead, ObservationEncoder
 from flona.policies.normalizer import ActionNormalizer
 
@@ -72,6 +78,8 @@ class NormalizerConfig:
     spacing: float = 0.045
     low: tuple[float, ...] = (-2.5, -4.0)
     high: tuple[float, ...] = (5.0, 4.0)
+    fit: bool = False            # true: low/high from the training data's steps before training (kept in the checkpoint)
+    fit_margin: float = 0.1      # share of the fitted range added on both sides
 
 
 @dataclass
@@ -124,7 +132,8 @@ class FloDiffNet(nn.Module):
     """All trainable parts: psi, phi, fusion, the pose/goal projection, the U-Net and the heads."""
 
     def __init__(self, variant: str, context_size: int, d_model: int, floor_plan_input: str,
-                 encoder: EncoderConfig, fusion: FusionConfig, unet: UNetConfig, heads: HeadsConfig):
+                 encoder: EncoderConfig, fusion: FusionConfig, unet: UNetConfig, heads: HeadsConfig,
+                 relative_features: int = 0):
         super().__init__()
         enc = dataclasses.asdict(encoder)
         self.obs_encoder = ObservationEncoder(d_model=d_model, **enc)
@@ -132,16 +141,20 @@ class FloDiffNet(nn.Module):
         self.plan_encoder = (None if variant == "loc_diff"
                              else FloorPlanEncoder(floor_plan_input, d_model=d_model, **enc))
         self.fusion = ContextFusion(d_model, max_tokens=context_size + 2, **dataclasses.asdict(fusion))
-        self.condition = nn.Linear(d_model + 6, d_model)
+        # absolute: [position, goal, heading point] -> one Linear (the paper); relative: features embedded first
+        self.features = (nn.Sequential(nn.Linear(relative_features, 128), nn.Mish(), nn.Linear(128, 128))
+                         if relative_features else None)
+        self.condition = nn.Linear(d_model + (128 if relative_features else 6), d_model)
         self.unet = ConditionalUnet1D(action_dim=2, cond_dim=d_model, **dataclasses.asdict(unet))
         self.distance_head = MLPHead(d_model, 1, heads.distance_hidden)
         self.pose_head = MLPHead(d_model, 4, heads.pose_hidden) if variant == "naive" else None
         self.detach_pose = heads.detach_pose
 
-    def encode(self, obs_images: torch.Tensor, floor_plan: torch.Tensor | None, goal: torch.Tensor,
-               pose: torch.Tensor | None) -> Encoded:
-        """Tokens -> context -> c_t. ``goal`` (B, 2) and ``pose`` (B, 4) [position, heading point] are in
-        pose_scale units; ``pose`` None means predict it (naive); ``floor_plan`` None means mask it."""
+    def encode(self, obs_images: torch.Tensor, floor_plan: torch.Tensor | None, goal: torch.Tensor | None,
+               pose: torch.Tensor | None, features: torch.Tensor | None = None) -> Encoded:
+        """Tokens -> context -> c_t. Absolute: ``goal`` (B, 2) and ``pose`` (B, 4) [position, heading point]
+        in pose_scale units, ``pose`` None means predict it (naive). Relative: ``features`` (B, F), the
+        robot-frame goal and route. ``floor_plan`` None means mask it."""
         tokens = self.obs_encoder(obs_images)
         b = tokens.shape[0]
         mask = torch.zeros(b, tokens.shape[1] + 1, dtype=torch.bool, device=tokens.device)
@@ -152,6 +165,8 @@ class FloDiffNet(nn.Module):
             plan_token = self.plan_encoder(floor_plan, obs_images[:, -1])[:, None]
         context = self.fusion(torch.cat([tokens, plan_token], dim=1), mask if floor_plan is None else None)
         predicted = None
+        if self.features is not None:
+            return Encoded(context, self.condition(torch.cat([context, self.features(features)], dim=1)), None)
         if pose is None:
             predicted = self.pose_head(context)
             pose = predicted.detach() if self.detach_pose else predicted
@@ -172,6 +187,12 @@ def rotate(xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     shape = (-1,) + (1,) * (xy.ndim - 2)
     c, s = c.view(shape), s.view(shape)
     return torch.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], dim=-1)
+
+
+def straight_ahead_reference(batch_size: int, horizon: int, spacing: float, like: torch.Tensor) -> torch.Tensor:
+    """(B, horizon, 2) robot-frame points: constant ``spacing`` steps along the current heading."""
+    steps = torch.arange(1, horizon + 1, device=like.device, dtype=like.dtype) * spacing
+    return torch.stack([steps, torch.zeros_like(steps)], -1).expand(batch_size, horizon, 2)
 
 
 def straight_line_reference(position: torch.Tensor, yaw: torch.Tensor, goal: torch.Tensor, horizon: int,
@@ -197,7 +218,7 @@ class FloDiffPolicy(L.LightningModule):
                  encoder: dict | None = None, fusion: dict | None = None, unet: dict | None = None,
                  heads: dict | None = None, normalizer: dict | None = None, diffusion: dict | None = None,
                  loss_weights: dict | None = None, optimizer: dict | None = None, lr_scheduler: dict | None = None,
-                 ema: dict | None = None, val_num_samples: int = 1, val_seed: int = 0):
+                 ema: dict | None = None, inputs: dict | None = None, val_num_samples: int = 1, val_seed: int = 0):
         super().__init__()
         hparams = {k: _plain(v) for k, v in locals().items() if k not in ("self", "__class__")}
         self.save_hyperparameters(hparams)
@@ -213,6 +234,11 @@ class FloDiffPolicy(L.LightningModule):
             ("encoder", EncoderConfig), ("fusion", FusionConfig), ("unet", UNetConfig), ("heads", HeadsConfig),
             ("normalizer", NormalizerConfig), ("diffusion", DiffusionConfig), ("loss_weights", LossWeights),
             ("optimizer", OptimizerConfig), ("lr_scheduler", LRSchedulerConfig), ("ema", EMAConfig)]}
+        self.inputs_cfg: InputConfig = to_dataclass(InputConfig, hparams["inputs"], "model.inputs")
+        if variant == "naive" and self.inputs_cfg.condition != "absolute":
+            raise ValueError("model.inputs.condition: the naive variant predicts its own pose and conditions on it "
+                             "in world coordinates; use model.inputs.condition=absolute")
+        self.normalizer_cfg: NormalizerConfig = cfg["normalizer"]
         self.diffusion_cfg: DiffusionConfig = cfg["diffusion"]
         self.weights: LossWeights = cfg["loss_weights"]
         self.optimizer_cfg: OptimizerConfig = cfg["optimizer"]
@@ -229,9 +255,10 @@ class FloDiffPolicy(L.LightningModule):
             raise ValueError(f"model.horizon {horizon} must be divisible by {multiple} (U-Net down_dims)")
 
         self.net = FloDiffNet(variant, context_size, d_model, floor_plan_input,
-                              cfg["encoder"], cfg["fusion"], cfg["unet"], cfg["heads"])
+                              cfg["encoder"], cfg["fusion"], cfg["unet"], cfg["heads"], self.relative_features)
         self.ema_net = copy.deepcopy(self.net).requires_grad_(False) if self.ema_cfg.enabled else None
-        self.normalizer = ActionNormalizer(**dataclasses.asdict(cfg["normalizer"]))
+        n = self.normalizer_cfg
+        self.normalizer = ActionNormalizer(n.spacing, n.low, n.high)
         d = self.diffusion_cfg
         sched = dict(num_train_timesteps=d.num_train_timesteps, beta_schedule=d.beta_schedule,
                      prediction_type="epsilon", clip_sample=d.clip_sample)
@@ -248,7 +275,8 @@ class FloDiffPolicy(L.LightningModule):
         b = batch["obs_images"].shape[0]
         s, t, h = self.image_size, self.context_size + 1, self.horizon
         shapes = {"obs_images": (b, t, 3, s, s), "floor_plan": (b, 3, s, s), "position": (b, 2), "yaw": (b,),
-                  "heading_point": (b, 2), "goal": (b, 2), "waypoints": (b, h, 2), "distance": (b,)}
+                  "heading_point": (b, 2), "goal": (b, 2), "waypoints": (b, h, 2), "distance": (b,),
+                  "goal_vector": (b, 3), "route": (b, self.inputs_cfg.route_points, 2)}
         for key in keys:
             if tuple(batch[key].shape) != shapes[key]:
                 raise ValueError(f"batch[{key!r}] must have shape {shapes[key]}, got {tuple(batch[key].shape)}")
@@ -259,22 +287,48 @@ class FloDiffPolicy(L.LightningModule):
             raise ValueError(f"batch {bad} hold NaN or infinite values")
         return out
 
+    @property
+    def relative_features(self) -> int:
+        """Width of the relative condition (0: absolute): the goal vector and, unless masked, the route."""
+        c = self.inputs_cfg
+        if c.condition != "relative":
+            return 0
+        return 3 + (2 * c.route_points if c.uses_route and self.variant != "loc_diff" else 0)
+
     def _input_keys(self, training: bool) -> list[str]:
         keys = ["obs_images", "goal"]
         if self.variant != "loc_diff":
             keys.append("floor_plan")
         if self.variant != "naive" or training:
             keys += ["position", "yaw", "heading_point"]
+        if self.relative_features:
+            keys.append("goal_vector")
+        if self.relative_features > 3:
+            keys.append("route")
         if training:
             keys += ["waypoints", "distance"]
         return keys
 
     def _encode(self, net: FloDiffNet, batch: dict) -> Encoded:
+        floor_plan = None if self.variant == "loc_diff" else batch["floor_plan"]
+        if self.relative_features:
+            parts = [batch["goal_vector"]] + ([batch["route"].flatten(1)] if self.relative_features > 3 else [])
+            return net.encode(batch["obs_images"], floor_plan, None, None, torch.cat(parts, dim=1))
         given_pose = None
         if self.variant != "naive":
             given_pose = torch.cat([batch["position"], batch["heading_point"]], dim=1) / self.pose_scale
-        floor_plan = None if self.variant == "loc_diff" else batch["floor_plan"]
         return net.encode(batch["obs_images"], floor_plan, batch["goal"] / self.pose_scale, given_pose)
+
+    def fit_normalizer(self, waypoints: torch.Tensor) -> None:
+        """Set the action range from (N, H, 2) robot-frame training waypoints (metres), ``fit_margin`` wider."""
+        n = self.normalizer_cfg
+        spacing = float(self.normalizer.spacing)
+        steps = waypoints.float() / spacing
+        deltas = torch.diff(steps, dim=1, prepend=torch.zeros_like(steps[:, :1])).reshape(-1, 2)
+        low, high = deltas.min(dim=0).values, deltas.max(dim=0).values
+        width = (high - low).clamp(min=1e-3)
+        self.normalizer.low.copy_(low - n.fit_margin * width)
+        self.normalizer.high.copy_(high + n.fit_margin * width)
 
     # ---------------------------------------------------------------- training
 
@@ -340,12 +394,13 @@ class FloDiffPolicy(L.LightningModule):
         _, info = self._losses(net, batch, enc, generator)
         sampled = self._sample(net, enc, self.val_num_samples, generator).mean(dim=1)  # (B, H, 2) robot frame
         expert = batch["waypoints"]
-        straight = straight_line_reference(batch["position"], batch["yaw"], batch["goal"], self.horizon,
-                                           float(self.normalizer.spacing))
+        spacing = float(self.normalizer.spacing)
+        straight = straight_line_reference(batch["position"], batch["yaw"], batch["goal"], self.horizon, spacing)
+        ahead = straight_ahead_reference(expert.shape[0], self.horizon, spacing, expert)
         metrics = {"diffusion_loss": info["diffusion_loss"], "distance_error": info["distance_error"]}
         if "pose_error" in info:
             metrics["pose_error"] = info["pose_error"]
-        for name, pred in (("", sampled), ("straight_", straight)):
+        for name, pred in (("", sampled), ("straight_", straight), ("ahead_", ahead)):
             error = (pred - expert).norm(dim=-1)  # (B, H) metres
             metrics[f"{name}ade"], metrics[f"{name}fde"] = error.mean(), error[:, -1].mean()
         self.log_dict({f"val/{k}": v for k, v in metrics.items()}, batch_size=expert.shape[0], sync_dist=True)

@@ -1,0 +1,23 @@
+# @package _global_
+# Loc-FloDiff(GT) with the paper's recipe: world-coordinate condition, goals at least H_p ahead, expert
+# episodes only, the authors' fixed action range, constant lr 1e-4, no EMA. Compare with loc_gt.
+defaults:
+  - override /model: loc_flodiff
+  - override /pose: gt
+experiment: loc_gt_paper
+task: policy
+agent: flodiff
+model:
+  inputs:
+    condition: absolute
+  normalizer:
+    fit: false
+  optimizer:
+    lr: 1.0e-4
+  lr_scheduler:
+    name: constant
+  ema:
+    enabled: false
+data:
+  goal_min_offset: null
+  recovery_episodes: false

@@ -1,0 +1,114 @@
+"""The policy's inputs from what a robot has: frames, a pose, a goal and the floor plan.
+
+One builder serves the training samples (``data.segments``) and the rollout agent
+(``evaluation.agents``), so what the policy sees in training and in closed loop cannot drift apart.
+Its settings travel in the checkpoint (``model.inputs``). Keys it returns (before collation):
+
+  obs_images (C+1, 3, S, S) normalised frames, oldest first (a short history repeats its oldest frame)
+  floor_plan (3, S, S) the whole plan padded square; position (2,) m; yaw () rad;
+  heading_point (2,) m; goal (2,) m                                  -- the paper's condition
+  goal_vector (3,): goal in the robot frame, [x, y] / max(distance, 1 m) and tanh(distance / 5 m)
+  route (R, 2): robot-frame points every ``route_spacing`` m along the A* route on the floor plan from
+                the pose to the goal, held at the goal, divided by R * route_spacing   -- ``relative`` only
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flona.data.transforms import prepare_image
+from flona.map_frame import MapFrame
+from flona.planning.route import RouteGrid, route_ahead
+
+CONDITIONS = ("absolute", "relative")
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    condition: str = "absolute"  # absolute (paper: world pose and goal) | relative (robot-frame goal + route)
+    route_points: int = 8  # relative: floor-plan route points ahead (0: no route cue)
+    route_spacing: float = 0.25  # metres between route points
+    route_radius: float = 0.18  # metres: the floor plan is shrunk by the robot radius for the route
+    route_clearance: float = 0.1  # metres beyond the radius the route keeps from walls where there is room
+    route_cell: float = 0.05  # metres: the route's grid cell
+    look_ahead: float = 0.27  # metres: the heading point ahead of the pose (the data's 6 frames of 0.045 m)
+
+    def __post_init__(self):
+        if self.condition not in CONDITIONS:
+            raise ValueError(f"model.inputs.condition must be one of {CONDITIONS}, got {self.condition!r}")
+        if self.route_points < 0 or self.route_spacing <= 0 or self.route_cell <= 0:
+            raise ValueError(f"model.inputs: route_points >= 0, route_spacing > 0 and route_cell > 0 required, got "
+                             f"{self.route_points}, {self.route_spacing}, {self.route_cell}")
+        if self.route_radius < 0 or self.route_clearance < 0 or self.look_ahead <= 0:
+            raise ValueError(f"model.inputs: route_radius >= 0, route_clearance >= 0 and look_ahead > 0 required, "
+                             f"got {self.route_radius}, {self.route_clearance}, {self.look_ahead}")
+
+    @property
+    def uses_route(self) -> bool:
+        return self.condition == "relative" and self.route_points > 0
+
+
+def to_robot_frame(points: np.ndarray, position: np.ndarray, yaw: float) -> np.ndarray:
+    """(..., 2) world metres -> robot frame at (position, yaw): R(-yaw) (p - position), x ahead."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    d = np.asarray(points, np.float64) - position
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+
+def goal_vector(position: np.ndarray, yaw: float, goal: np.ndarray) -> np.ndarray:
+    """(3,) float32: the goal in the robot frame, scaled to about 1 (see the module docstring)."""
+    g = to_robot_frame(goal, position, yaw)
+    d = float(np.hypot(*g))
+    return np.array([g[0] / max(d, 1.0), g[1] / max(d, 1.0), math.tanh(d / 5.0)], np.float32)
+
+
+class PolicyInputs:
+    """Builds the inputs of one observation; floor plans and their route grids are kept per scene."""
+
+    def __init__(self, cfg: InputConfig, image_size: int):
+        self.cfg, self.image_size = cfg, image_size
+        self._plans: dict[str, np.ndarray] = {}
+        self._routes: dict[str, RouteGrid] = {}
+
+    def frame(self, image: np.ndarray) -> np.ndarray:
+        """(R, R, 3) uint8 camera frame -> (3, S, S) float32 (centre crop, resize, ImageNet normalisation)."""
+        return prepare_image(image, self.image_size, square="crop")
+
+    def floor_plan(self, scene: str, plan: np.ndarray) -> np.ndarray:
+        if scene not in self._plans:
+            self._plans[scene] = prepare_image(plan, self.image_size, square="pad")
+        return self._plans[scene]
+
+    def route_grid(self, scene: str, plan: np.ndarray, frame: MapFrame) -> RouteGrid:
+        if scene not in self._routes:
+            c = self.cfg
+            self._routes[scene] = RouteGrid(plan, frame, c.route_radius, c.route_cell, c.route_clearance)
+        return self._routes[scene]
+
+    def route(self, scene: str, plan: np.ndarray, frame: MapFrame, position: np.ndarray, yaw: float,
+              goal: np.ndarray) -> np.ndarray:
+        """(R, 2) float32 robot-frame route cue (see the module docstring)."""
+        c = self.cfg
+        path = self.route_grid(scene, plan, frame).route(position, goal, smooth=False)
+        ahead = route_ahead(path, c.route_points, c.route_spacing)
+        return (to_robot_frame(ahead, position, yaw) / (c.route_points * c.route_spacing)).astype(np.float32)
+
+    def __call__(self, scene: str, plan: np.ndarray, frame: MapFrame, frames: np.ndarray, position: np.ndarray,
+                 yaw: float, goal: np.ndarray, heading_point: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The input keys for ``frames`` ((C+1, 3, S, S), prepared with ``frame``) at pose (position, yaw)
+        with ``goal`` (metres) on ``plan`` ((H, W) uint8, 0 = wall, in ``frame``). ``heading_point``: the
+        data's look-at point where it has one (the paper's condition), else ``look_ahead`` along the yaw."""
+        position, goal = np.asarray(position, np.float64), np.asarray(goal, np.float64)
+        if heading_point is None:
+            heading_point = position + self.cfg.look_ahead * np.array([math.cos(yaw), math.sin(yaw)])
+        out = {"obs_images": frames, "floor_plan": self.floor_plan(scene, plan),
+               "position": position.astype(np.float32), "yaw": np.float32(yaw),
+               "heading_point": np.asarray(heading_point, np.float32), "goal": goal.astype(np.float32)}
+        if self.cfg.condition == "relative":
+            out["goal_vector"] = goal_vector(position, yaw, goal)
+            if self.cfg.uses_route:
+                out["route"] = self.route(scene, plan, frame, position, yaw, goal)
+        return out

@@ -1,0 +1,118 @@
+"""Shortest routes that keep clear of obstacles where the passage allows, on an occupancy map.
+
+A ``RouteGrid`` is an 8-connected graph of the coarse cells whose pixels are all at least the robot
+radius from every obstacle (no corner cutting). A cell closer than ``radius + clearance`` to an
+obstacle costs up to ``1 + clearance_weight`` times its length, so routes pass doors through their
+middle and keep ``clearance`` metres from walls where there is room, and still squeeze through
+passages narrower than that. One Dijkstra from the goal (scipy, compiled) gives the route from any
+start: a few milliseconds for a 12 m x 10 m map at 5 cm cells, cheap enough for every training sample.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import scipy.sparse as sp
+from scipy import ndimage
+from scipy.sparse.csgraph import dijkstra
+
+from flona.map_frame import MapFrame
+from flona.planning.grid import PlanningGrid, free_space
+from flona.planning.paths import resample, shortcut
+
+
+class RouteGrid:
+    """Routes on ``occupancy_map`` ((H, W) uint8, 0 = obstacle) for a robot of ``radius`` metres."""
+
+    def __init__(self, occupancy_map: np.ndarray, frame: MapFrame, radius: float, cell: float = 0.05,
+                 clearance: float = 0.0, clearance_weight: float = 4.0):
+        if radius < 0 or cell <= 0 or clearance < 0 or clearance_weight < 0:
+            raise ValueError(f"RouteGrid: radius, clearance, clearance_weight >= 0 and cell > 0 required, "
+                             f"got {radius}, {clearance}, {clearance_weight}, {cell}")
+        self.grid = PlanningGrid.from_free_space(free_space(occupancy_map, radius, frame.resolution), frame, cell)
+        # shortcuts may only cut through space that already has the full clearance
+        roomy = free_space(occupancy_map, radius + clearance, frame.resolution) if clearance > 0 else self.grid.fine
+        self.roomy = PlanningGrid(roomy, frame, self.grid.factor, self.grid.free)
+        free = self.grid.free
+        self.index = -np.ones(free.shape, np.int64)
+        self.cells = np.argwhere(free)
+        self.index[free] = np.arange(len(self.cells))
+        self.labels, _ = ndimage.label(free, structure=np.ones((3, 3)))
+        # metres from each free cell to the nearest cell outside the free space (the radius already taken off)
+        spare = cv2.distanceTransform(np.pad(free, 1).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        spare = (spare[1:-1, 1:-1] - 0.5) * self.grid.cell
+        penalty = (clearance_weight * np.clip(1.0 - spare / clearance, 0.0, 1.0) if clearance > 0
+                   else np.zeros_like(spare))
+        self.graph = self._graph(free, penalty)
+        self._nearest: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _graph(self, free: np.ndarray, penalty: np.ndarray) -> sp.csr_matrix:
+        h, w = free.shape
+        r, c = np.nonzero(free)
+        rows, cols, weights = [], [], []
+        for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+            r2, c2 = r + dr, c + dc
+            ok = (r2 < h) & (c2 >= 0) & (c2 < w)
+            ok[ok] = free[r2[ok], c2[ok]]
+            if dr and dc:  # no corner cutting
+                ok[ok] = free[r[ok] + dr, c[ok]] & free[r[ok], c[ok] + dc]
+            a, b = (r[ok], c[ok]), (r2[ok], c2[ok])
+            length = np.hypot(dr, dc) * self.grid.cell
+            rows.append(self.index[a])
+            cols.append(self.index[b])
+            weights.append(length * (1.0 + 0.5 * (penalty[a] + penalty[b])))
+        n = len(self.cells)
+        return sp.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+
+    def _clip(self, xy: np.ndarray) -> tuple[int, int]:
+        rows, cols = self.grid.frame.world_to_index(np.asarray(xy, float))
+        h, w = self.grid.free.shape
+        return int(np.clip(rows // self.grid.factor, 0, h - 1)), int(np.clip(cols // self.grid.factor, 0, w - 1))
+
+    def snap(self, xy: np.ndarray, label: int = 0) -> tuple[int, int]:
+        """The free cell of region ``label`` (0: any region) nearest to ``xy`` (metres)."""
+        if label not in self._nearest:
+            mask = self.labels == label if label else self.grid.free
+            if not mask.any():
+                raise ValueError("the route grid has no free cell (the map is all obstacle at this robot radius)")
+            _, (rows, cols) = ndimage.distance_transform_edt(~mask, return_indices=True)
+            self._nearest[label] = (rows, cols)
+        r, c = self._clip(xy)
+        rows, cols = self._nearest[label]
+        return int(rows[r, c]), int(cols[r, c])
+
+    def route(self, start: np.ndarray, goal: np.ndarray, smooth: bool = True) -> np.ndarray:
+        """(N, 2) metres from ``start`` to ``goal``, both exactly. Points off the free space are joined to
+        the nearest free cell of the goal's region first (a pose next to a wall, a goal in furniture)."""
+        start, goal = np.asarray(start, float), np.asarray(goal, float)
+        goal_cell = self.snap(goal)
+        start_cell = self.snap(start, int(self.labels[goal_cell]))
+        _, pred = dijkstra(self.graph, directed=False, indices=int(self.index[goal_cell]), return_predecessors=True)
+        node, chain = int(self.index[start_cell]), []
+        while node >= 0:
+            chain.append(node)
+            node = int(pred[node])
+        points = np.concatenate([start[None], self.grid.cell_centers(self.cells[chain]), goal[None]])
+        if not smooth:
+            return points
+        # the cell chain steps in 45 degree stairs: average them out (where that stays free), then cut
+        # straight through the space that has the full clearance
+        kernel = np.ones(5) / 5.0
+        padded = np.pad(points, ((2, 2), (0, 0)), mode="edge")
+        averaged = np.stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(2)], -1)
+        averaged[[0, -1]] = points[[0, -1]]
+        keep = self.grid.is_free(averaged)
+        points[keep] = averaged[keep]
+        return shortcut(self.roomy, points)
+
+    def is_free(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 2) metres -> (...) bool: at least the robot radius from every obstacle."""
+        return self.grid.is_free(xy)
+
+
+def route_ahead(route: np.ndarray, points: int, spacing: float) -> np.ndarray:
+    """(points, 2): the route's points every ``spacing`` metres after its start, held at its end."""
+    ahead = resample(route, spacing)[1: points + 1]
+    if len(ahead) == 0:
+        ahead = route[-1:]
+    return np.concatenate([ahead, np.repeat(ahead[-1:], points - len(ahead), axis=0)])
