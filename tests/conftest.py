@@ -1,9 +1,13 @@
+from pathlib import Path
+
+import cv2
 import numpy as np
 import pytest
 import torch
 
 from flona.config import compose, to_dataclass
 from flona.data.generation import generate_world
+from flona.io import write_png
 from flona.scenes import FurnitureConfig, LayoutConfig
 
 # A world small enough to build in a few seconds: one small and one medium scene, few episodes.
@@ -51,3 +55,74 @@ def _seed_and_one_thread():
     torch.manual_seed(0)
     yield
     torch.set_num_threads(threads)
+
+
+# The released data, by hand: one scene with floors 0 and 1 (test), one with floor 0 (train). Each floor:
+# map side in px, a wall inside ((row0, row1, col0, col1) px) and a box of furniture (on the
+# traversability map only); its trajectories run along +x at the given y (metres).
+RELEASED_FLOORS = {
+    "Adrian_0": ("test", 300, (0, 180, 147, 153), (40, 80, 40, 80), (0.6, 0.9, 1.1)),
+    "Adrian_1": ("test", 300, (147, 153, 0, 180), (40, 80, 200, 240), (0.6, 0.9, 1.1)),
+    "Beach_0": ("train", 240, (0, 0, 0, 0), (30, 60, 170, 200), (0.3, 0.5, 0.7)),
+}
+RELEASED_TRAJS = {0: 20, 2: 24, 10: 28}  # trajectory id -> frames (ids need not be contiguous)
+
+
+def released_maps(side: int, wall, box) -> tuple[np.ndarray, np.ndarray]:
+    """(side, side) uint8 floor plan and traversability map (0 = wall / obstacle), 1 cm / px."""
+    plan = np.full((side, side), 255, np.uint8)
+    plan[:6], plan[-6:], plan[:, :6], plan[:, -6:] = 0, 0, 0, 0
+    plan[wall[0]:wall[1], wall[2]:wall[3]] = 0
+    trav = plan.copy()
+    trav[box[0]:box[1], box[2]:box[3]] = 0
+    return plan, trav
+
+
+def _released_trajectory(y: float, length: int) -> np.ndarray:
+    """(T, 4) [x, y, hx, hy]: 0.045 m steps along +x, the heading point 6 frames ahead."""
+    xy = np.stack([-1.0 + 0.045 * np.arange(length + 6), np.full(length + 6, y)], -1)
+    return np.concatenate([xy[:length], xy[6:]], 1)
+
+
+def write_released_pair(parent: Path) -> tuple[Path, Path]:
+    """``parent/datasets`` as unpacked (full-size frames and floor plans, the maps moved out) and
+    ``parent/datasets_96``, its copy resized to 96 px that keeps ``trav_maps/``, in the released naming
+    (DESIGN 1.3, README), with the files the authors' tools leave beside ours."""
+    full, small = parent / "datasets", parent / "datasets_96"
+    maps = small / "trav_maps"
+    for name, (split, side, wall, box, ys) in RELEASED_FLOORS.items():
+        scene, floor = name.rsplit("_", 1)
+        folder = maps / (scene if floor == "0" else name)
+        folder.mkdir(parents=True)
+        plan, trav = released_maps(side, wall, box)
+        write_png(folder / "map.png", plan)
+        write_png(folder / "foucused_map.png", plan)
+        write_png(folder / f"floor_trav_test_{floor}_modified.png", trav)
+        drawn = cv2.resize(plan, (200, 200), interpolation=cv2.INTER_NEAREST)  # stored at another scale
+        for root, size in ((full, 128), (small, 96)):
+            scene_dir = root / "scenes_117" / split / name
+            scene_dir.mkdir(parents=True)
+            write_png(scene_dir / "floorplan.png", drawn if size == 128 else cv2.resize(drawn, (96, 96),
+                                                                                     interpolation=cv2.INTER_AREA))
+            for (k, length), y in zip(RELEASED_TRAJS.items(), ys):
+                traj_dir = scene_dir / f"traj_{k}"
+                traj_dir.mkdir()
+                traj = _released_trajectory(y, length)
+                np.save(traj_dir / f"traj_{k}.npy", traj)
+                np.savetxt(traj_dir / f"traj_{k}.txt", traj, fmt="%f")
+                write_png(traj_dir / f"traj_{k}.png", np.full((size, size, 3), 200, np.uint8))
+                for i in range(length):
+                    image = np.zeros((size, size, 3), np.uint8)
+                    image[:, :, 0], image[:, :, 1] = k, i
+                    image[size // 2:, :, 2] = 255
+                    write_png(traj_dir / f"{i:05d}.png", image)
+    np.savez(small / "scenes_117" / "train" / "dataset_n3_slack_3.npz", data_index=np.zeros((1, 2)))
+    shapes = {name: side for name, (_, side, *_) in RELEASED_FLOORS.items()}
+    np.save(maps / "floor_shapes.npy", np.array(shapes, dtype=object), allow_pickle=True)
+    return full, small
+
+
+@pytest.fixture(scope="session")
+def released_pair(tmp_path_factory):
+    """(datasets, datasets_96): the released data by hand (write_released_pair); copy it before changing it."""
+    return write_released_pair(tmp_path_factory.mktemp("released"))

@@ -25,7 +25,7 @@ from flona.scenes import SIZE_CLASSES, FurnitureConfig, LayoutConfig, floor_plan
 from flona.scenes import traversability_map
 from flona.sim.camera import CameraConfig
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: map folders and files named as in the released data (layout module)
 
 
 @dataclass(frozen=True)
@@ -139,8 +139,13 @@ def _prepare_root(root: Path, record: dict, overwrite: bool) -> None:
                 raise ValueError(f"{root} is not empty and holds no {L.WORLD_FILE}: refusing to write a world "
                                  "there (choose another out_dir, or overwrite=true to replace its contents)")
         else:
-            if json.loads(world_file.read_text()) == record:
+            found = json.loads(world_file.read_text())
+            if found == record:
                 return
+            if not overwrite and found.get("format") != record["format"]:
+                raise ValueError(f"{root} holds a world in format {found.get('format')} ({world_file}), this flona "
+                                 f"writes format {record['format']}; it still reads as it is; to resume or extend "
+                                 "it, regenerate it with overwrite=true (or choose another out_dir)")
             if not overwrite:
                 raise ValueError(f"{root} holds a world made with other parameters ({world_file}); choose another "
                                  "out_dir or pass overwrite=true to replace it")

@@ -101,20 +101,72 @@ class FloNaDataset:
         return read_image(self.frame_path(name, k, i))
 
     # --- maps ------------------------------------------------------------------------------------
+    @property
+    def maps_root(self) -> Path:
+        """``<root>/trav_maps``: ``floor_shapes.npy`` and one map folder per floor (layout module)."""
+        return L.maps_root(self.root)
+
+    def check_maps_root(self) -> None:
+        """Raise DatasetError when the root has no ``trav_maps/`` (naming any folder beside it that has one)."""
+        maps = self.maps_root
+        if maps.is_dir():
+            return
+        here = self.root.resolve()
+        others = sorted(L.maps_root(p) for p in here.parent.iterdir()
+                        if p.is_dir() and p != here and L.maps_root(p).is_dir())
+        hint = ""
+        if others:
+            hint = (f"; maps are kept beside it in {', '.join(map(str, others))}: if they are this dataset's "
+                    f"(a copy at another image size), link them with `ln -s {others[0]} {maps}`")
+        raise DatasetError(f"no {L.TRAV_MAPS_DIR}/ folder in {self.root} (it holds {L.FLOOR_SHAPES_FILE} and the "
+                           f"maps of every floor){hint}")
+
+    def _scene_floor(self, name: str) -> tuple[str, int]:
+        try:
+            return L.scene_floor(self.scene(name).name)
+        except ValueError as exc:
+            raise DatasetError(f"{self.scene(name).dir}: {exc}") from None
+
+    def map_dir(self, name: str) -> Path:
+        """The map folder of scene ``name``: ``trav_maps/<Scene>`` for floor 0, ``trav_maps/<Scene>_<floor>``
+        for floors >= 1 (the released naming; a format-1 world's ``<Scene>_0`` is found too)."""
+        self.check_maps_root()
+        _, floor = self._scene_floor(name)
+        candidates = L.map_dir_candidates(self.root, name)
+        for d in candidates:
+            if d.is_dir():
+                return d
+        raise DatasetError(f"no map folder for scene {name} (floor {floor}): expected "
+                           + " or ".join(str(d) for d in candidates))
+
     def map_path(self, name: str) -> Path:
-        return L.map_dir(self.root, self.scene(name).name) / L.MAP_FILE
+        return self.map_dir(name) / L.MAP_FILE
 
     def trav_map_path(self, name: str) -> Path:
-        return L.map_dir(self.root, self.scene(name).name) / L.TRAV_MAP_FILE
+        """The traversability map of ``name``: ``floor_trav_test_<floor>_modified.png`` as released, or
+        ``..._modified_8bit.png`` as the authors' scripts name it."""
+        folder = self.map_dir(name)
+        names = L.trav_map_names(name)
+        for filename in names:
+            if (folder / filename).is_file():
+                return folder / filename
+        raise DatasetError(f"no traversability map for scene {name} in {folder}: expected {' or '.join(names)}")
 
     def map(self, name: str) -> np.ndarray:
-        """(H, W) uint8 floor plan from trav_maps (the official ``map.png``), 0 = wall."""
+        """(H, W) uint8 floor plan from trav_maps (the official ``map.png``, 1 cm / px), 0 = wall."""
         return read_image(self.map_path(name), grey=True)
 
     def floor_plan(self, name: str) -> np.ndarray:
-        """(H, W) uint8 floor plan the agent is given: ``floorplan.png``, else ``map.png``."""
+        """(H, W) uint8 floor plan the agent is given, on the map grid of ``map_frame``, 0 = wall:
+        ``floorplan.png`` where it has the size of ``map.png``, else ``map.png`` (the same floor plan at
+        1 cm / px; copies of the data resized for training, such as 96 px ones, keep a smaller floorplan.png)."""
+        plan = self.map(name)
         path = self.scene(name).dir / L.FLOOR_PLAN_FILE
-        return read_image(path, grey=True) if path.is_file() else self.map(name)
+        if path.is_file():
+            given = read_image(path, grey=True)
+            if given.shape == plan.shape:
+                return given
+        return plan
 
     def trav_map(self, name: str) -> np.ndarray:
         """(H, W) uint8 traversability map, 0 = obstacle."""
@@ -128,7 +180,8 @@ class FloNaDataset:
 
     @cached_property
     def floor_shapes(self) -> dict[str, int]:
-        """{scene: floor-plan side in pixels} from ``trav_maps/floor_shapes.npy``."""
+        """{``<Scene>_<floor>``: map side in pixels} from ``trav_maps/floor_shapes.npy``."""
+        self.check_maps_root()
         path = L.floor_shapes_path(self.root)
         if not path.is_file():
             raise DatasetError(f"floor shapes not found: {path}")
@@ -139,6 +192,14 @@ class FloNaDataset:
         if not isinstance(shapes, dict):
             raise DatasetError(f"{path}: expected a pickled dict {{scene: side}}, got {type(shapes).__name__}")
         return {str(k): int(np.max(v)) for k, v in shapes.items()}
+
+    def floor_shape(self, name: str) -> int:
+        """Map side in pixels of scene ``name`` (its ``<Scene>_<floor>`` key in ``floor_shapes.npy``)."""
+        shapes = self.floor_shapes
+        if name not in shapes:
+            raise DatasetError(f"no entry for scene {name} in {L.floor_shapes_path(self.root)} (its {len(shapes)} "
+                               "keys are <Scene>_<floor> names)")
+        return shapes[name]
 
     # --- generated-data extras (absent from the official data) -----------------------------------
     def _json(self, name: str, filename: str):

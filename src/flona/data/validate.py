@@ -41,17 +41,23 @@ def _image(path: Path, quick: bool, grey: bool = False) -> tuple[np.ndarray | No
 
 
 def _check_maps(ds: FloNaDataset, name: str) -> tuple[list[Problem], np.ndarray | None, MapFrame | None]:
+    try:
+        folder = ds.map_dir(name)
+    except DatasetError as exc:
+        return [Problem(ds.maps_root, str(exc))], None, None
     problems = []
-    map_path, trav_path = ds.map_path(name), ds.trav_map_path(name)
+    map_path = folder / L.MAP_FILE
     if not map_path.is_file():
-        problems.append(Problem(map_path.parent, f"no floor plan {L.MAP_FILE} for scene {name}"))
+        problems.append(Problem(folder, f"no floor plan {L.MAP_FILE} for scene {name}"))
         plan = None
     else:
         plan, p = _image(map_path, False, grey=True)
         problems += [p] if p else []
-    if not trav_path.is_file():
-        problems.append(Problem(trav_path.parent, f"no traversability map {L.TRAV_MAP_FILE} for scene {name}"))
-        return problems, None, None
+    try:
+        trav_path = ds.trav_map_path(name)
+    except DatasetError:
+        names = " or ".join(L.trav_map_names(name))
+        return problems + [Problem(folder, f"no traversability map for scene {name} (expected {names})")], None, None
     trav, p = _image(trav_path, False, grey=True)
     if p:
         return problems + [p], None, None
@@ -102,21 +108,27 @@ def validate_dataset(root: str | Path, quick: bool = False, show_progress: bool 
         return [Problem(root, str(exc))]
     problems: list[Problem] = []
     shapes_path = L.floor_shapes_path(root)
+    has_maps = has_shapes = False
     try:
-        shapes = ds.floor_shapes
+        ds.check_maps_root()
+        has_maps = True
+        has_shapes = ds.floor_shapes is not None  # reads the file; raises if it is missing or broken
     except DatasetError as exc:
-        problems.append(Problem(shapes_path, str(exc)))
-        shapes = None
+        problems.append(Problem(ds.maps_root if not has_maps else shapes_path, str(exc)))
     scenes = ds.scenes()
     if not scenes:
         problems.append(Problem(root / ds.scenes_dir, "no scenes in train/ or test/"))
     for entry in tqdm(scenes, desc="validating", unit="scene", disable=not show_progress):
-        if shapes is not None and entry.name not in shapes:
-            problems.append(Problem(shapes_path, f"no entry for scene {entry.name}"))
-        map_problems, trav, frame = _check_maps(ds, entry.name)
+        side = None
+        if has_shapes:
+            try:
+                side = ds.floor_shape(entry.name)
+            except DatasetError as exc:
+                problems.append(Problem(shapes_path, str(exc).replace(f" in {shapes_path}", "", 1)))
+        map_problems, trav, frame = _check_maps(ds, entry.name) if has_maps else ([], None, None)
         problems += map_problems
-        if shapes is not None and entry.name in shapes and frame is not None and shapes[entry.name] != frame.width:
-            problems.append(Problem(shapes_path, f"scene {entry.name}: side {shapes[entry.name]} px but "
+        if side is not None and frame is not None and side != frame.width:
+            problems.append(Problem(shapes_path, f"scene {entry.name}: side {side} px but "
                                                  f"its maps are {frame.width} px wide"))
         plan = entry.dir / L.FLOOR_PLAN_FILE
         if plan.exists():

@@ -1,8 +1,9 @@
 """Write one scene into the official layout without ever exposing a half-written scene.
 
-Everything goes to ``<root>/.staging/<Scene>/`` first; ``commit`` moves the maps into ``trav_maps/``
-and then renames the scene folder into ``<scenes_dir>/<split>/``. A scene folder therefore exists
-only once it is complete, which is what resuming relies on.
+Everything goes to ``<root>/.staging/<Scene>_<floor>/`` first; ``commit`` moves the maps into their
+``trav_maps/`` folder (named as in the released data) and then renames the scene folder into
+``<scenes_dir>/<split>/``. A scene folder therefore exists only once it is complete, which is what
+resuming relies on.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ class SceneWriter:
     def write_maps(self, floor_plan: np.ndarray, trav_map: np.ndarray) -> None:
         """(H, W) uint8 maps, 0 = wall / obstacle; the floor plan also goes next to the episodes."""
         write_png(self.staging / "maps" / L.MAP_FILE, floor_plan)
-        write_png(self.staging / "maps" / L.TRAV_MAP_FILE, trav_map)
+        write_png(self.staging / "maps" / L.trav_map_file(self.name), trav_map)
         write_png(self.staging / "scene" / L.FLOOR_PLAN_FILE, floor_plan)
 
     def write_episode(self, k: int, traj: np.ndarray, frames: list[np.ndarray]) -> int:
@@ -68,10 +69,10 @@ class SceneWriter:
 def is_complete(root: Path, scenes_dir: str, split: str, name: str) -> bool:
     maps = L.map_dir(root, name)
     return (L.scene_dir(root, scenes_dir, split, name).is_dir() and (maps / L.MAP_FILE).is_file()
-            and (maps / L.TRAV_MAP_FILE).is_file())
+            and (maps / L.trav_map_file(name)).is_file())
 
 
 def write_floor_shapes(root: Path, shapes: dict[str, int]) -> None:
-    """``trav_maps/floor_shapes.npy``: a pickled {scene: floor-plan side in pixels}, as the official file."""
+    """``trav_maps/floor_shapes.npy``: a pickled {<Scene>_<floor>: map side in pixels}, as the official file."""
     atomic_save_npy(L.floor_shapes_path(root), np.array(dict(sorted(shapes.items())), dtype=object),
                     allow_pickle=True)
