@@ -78,8 +78,10 @@ def released_maps(side: int, wall, box) -> tuple[np.ndarray, np.ndarray]:
     return plan, trav
 
 
-def _released_trajectory(y: float, length: int) -> np.ndarray:
-    """(T, 4) [x, y, hx, hy]: 0.045 m steps along +x, the heading point 6 frames ahead."""
+def released_trajectory(name: str, k: int) -> np.ndarray:
+    """(T, 4) [x, y, hx, hy] of trajectory ``k`` of floor ``name``: 0.045 m steps along +x, the heading
+    point 6 frames ahead."""
+    length, y = RELEASED_TRAJS[k], RELEASED_FLOORS[name][4][list(RELEASED_TRAJS).index(k)]
     xy = np.stack([-1.0 + 0.045 * np.arange(length + 6), np.full(length + 6, y)], -1)
     return np.concatenate([xy[:length], xy[6:]], 1)
 
@@ -87,10 +89,11 @@ def _released_trajectory(y: float, length: int) -> np.ndarray:
 def write_released_pair(parent: Path) -> tuple[Path, Path]:
     """``parent/datasets`` as unpacked (full-size frames and floor plans, the maps moved out) and
     ``parent/datasets_96``, its copy resized to 96 px that keeps ``trav_maps/``, in the released naming
-    (DESIGN 1.3, README), with the files the authors' tools leave beside ours."""
+    (DESIGN 1.3, README), with the files the authors' tools leave beside ours. Frame i of trajectory k of
+    the n-th floor of RELEASED_FLOORS is the uniform colour (k, i, n)."""
     full, small = parent / "datasets", parent / "datasets_96"
     maps = small / "trav_maps"
-    for name, (split, side, wall, box, ys) in RELEASED_FLOORS.items():
+    for n, (name, (split, side, wall, box, _)) in enumerate(RELEASED_FLOORS.items()):
         scene, floor = name.rsplit("_", 1)
         folder = maps / (scene if floor == "0" else name)
         folder.mkdir(parents=True)
@@ -104,18 +107,15 @@ def write_released_pair(parent: Path) -> tuple[Path, Path]:
             scene_dir.mkdir(parents=True)
             write_png(scene_dir / "floorplan.png", drawn if size == 128 else cv2.resize(drawn, (96, 96),
                                                                                      interpolation=cv2.INTER_AREA))
-            for (k, length), y in zip(RELEASED_TRAJS.items(), ys):
+            for k, length in RELEASED_TRAJS.items():
                 traj_dir = scene_dir / f"traj_{k}"
                 traj_dir.mkdir()
-                traj = _released_trajectory(y, length)
+                traj = released_trajectory(name, k)
                 np.save(traj_dir / f"traj_{k}.npy", traj)
                 np.savetxt(traj_dir / f"traj_{k}.txt", traj, fmt="%f")
                 write_png(traj_dir / f"traj_{k}.png", np.full((size, size, 3), 200, np.uint8))
                 for i in range(length):
-                    image = np.zeros((size, size, 3), np.uint8)
-                    image[:, :, 0], image[:, :, 1] = k, i
-                    image[size // 2:, :, 2] = 255
-                    write_png(traj_dir / f"{i:05d}.png", image)
+                    write_png(traj_dir / f"{i:05d}.png", np.full((size, size, 3), (k, i, n), np.uint8))
     np.savez(small / "scenes_117" / "train" / "dataset_n3_slack_3.npz", data_index=np.zeros((1, 2)))
     shapes = {name: side for name, (_, side, *_) in RELEASED_FLOORS.items()}
     np.save(maps / "floor_shapes.npy", np.array(shapes, dtype=object), allow_pickle=True)

@@ -5,6 +5,7 @@ import torch
 from flona.data.datamodule import FixedSegments, FloNaDataModule, SegmentStream
 from flona.data.reader import FloNaDataset
 from flona.data.segments import SegmentConfig, SegmentSampler, to_robot_frame
+from flona.data.transforms import prepare_image
 
 
 @pytest.fixture(scope="module")
@@ -75,3 +76,18 @@ def test_bad_config_is_named():
         SegmentConfig(distance_unit="miles")
     with pytest.raises(ValueError, match="goal_max_offset"):
         SegmentConfig(horizon=32, goal_max_offset=10)
+
+
+def test_released_data_trains(released_pair):
+    """The 96 px copy of the released data: floor 0 and floor 1 scenes, its floor plans from map.png."""
+    dm = FloNaDataModule(str(released_pair[1]), horizon=8, image_size=32, batch_size=4, num_workers=0, val_samples=4)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["obs_images"].shape == (4, 4, 3, 32, 32) and batch["waypoints"].shape == (4, 8, 2)
+    ds = FloNaDataset(released_pair[1])
+    plan = torch.from_numpy(prepare_image(ds.map("Beach_0"), 32, square="pad"))
+    assert all(torch.equal(p, plan) for p in batch["floor_plan"])  # the only train scene
+    val = next(iter(dm.val_dataloader()))
+    assert val["floor_plan"].shape == (4, 3, 32, 32) and torch.isfinite(val["goal"]).all()
+    steps = torch.linalg.norm(val["waypoints"].diff(dim=1), dim=-1)
+    assert torch.allclose(steps, torch.full_like(steps, 0.045), atol=1e-5)  # 0.045 m apart, as recorded

@@ -1,4 +1,7 @@
 import filecmp
+import json
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -40,6 +43,63 @@ def test_world_layout_and_contents(micro_world):
         k = ds.trajectory_ids(s.name)[0]
         assert ds.frame(s.name, k, 0).shape == (32, 32, 3)
     assert validate_dataset(micro_world) == []
+
+
+def _layout(root: Path) -> set[str]:
+    """The file names of a dataset root as templates: <N>, <split>, <Scene>, <floor>, <k>, <i>."""
+    out = set()
+    for path in root.rglob("*"):
+        if not path.is_file():
+            continue
+        rel = re.sub(r"^scenes_\d+/(train|test)/", "scenes_<N>/<split>/", path.relative_to(root).as_posix())
+        rel = re.sub(r"^(scenes_<N>/<split>/)[A-Za-z0-9]+_\d+/", r"\1<Scene>_<floor>/", rel)
+        rel = re.sub(r"/\d{5}\.png$", "/<i>.png", re.sub(r"traj_\d+", "traj_<k>", rel))
+        maps = re.fullmatch(r"trav_maps/[A-Za-z0-9]+(?:_(\d+))?/(.+)", rel)
+        if maps and maps.group(1) is None:
+            rel = f"trav_maps/<Scene>/{maps.group(2)}"
+        elif maps:
+            rel = f"trav_maps/<Scene>_<floor>/{maps.group(2).replace(f'_{maps.group(1)}_', '_<floor>_')}"
+        out.add(rel)
+    return out
+
+
+SCENE = "scenes_<N>/<split>/<Scene>_<floor>"
+GENERATED_ONLY = {"world.json", f"{SCENE}/scene.json", f"{SCENE}/test_episodes.json"}
+RELEASED_ONLY = {"trav_maps/<Scene>/foucused_map.png", "trav_maps/<Scene>_<floor>/foucused_map.png",
+                 f"{SCENE}/traj_<k>/traj_<k>.txt", f"{SCENE}/traj_<k>/traj_<k>.png",
+                 "scenes_<N>/<split>/dataset_n3_slack_3.npz"}  # what the authors' tools leave and flona needs not
+
+
+def test_generated_worlds_are_laid_out_as_the_released_data(micro_world, released_pair, tmp_path):
+    released = _layout(released_pair[1]) - RELEASED_ONLY
+    assert "trav_maps/<Scene>/floor_trav_test_0_modified.png" in released
+    assert "trav_maps/<Scene>_<floor>/floor_trav_test_<floor>_modified.png" in released
+    upper = {t for t in released if t.startswith("trav_maps/<Scene>_<floor>/")}
+    assert _layout(micro_world) - GENERATED_ONLY == released - upper  # the generator's scenes are floor 0
+    writer = SceneWriter(tmp_path, "scenes_1", "train", "Hall004_1")  # what a floor-1 scene would get
+    writer.write_maps(np.full((20, 20), 255, np.uint8), np.full((20, 20), 255, np.uint8))
+    writer.commit()
+    assert {t for t in _layout(tmp_path) if t.startswith("trav_maps/")} == upper
+    assert (tmp_path / "trav_maps" / "Hall004_1" / "floor_trav_test_1_modified.png").is_file()
+
+
+def test_format_1_worlds_read_and_are_not_extended(micro_world, tmp_path):
+    root = tmp_path / "old"
+    shutil.copytree(micro_world, root)
+    ds = FloNaDataset(micro_world)
+    for s in ds.scenes():  # as flona wrote worlds before it followed the released naming
+        old = root / "trav_maps" / s.name
+        (root / "trav_maps" / ds.map_dir(s.name).name).rename(old)
+        (old / "floor_trav_test_0_modified.png").rename(old / "floor_trav_test_0_modified_8bit.png")
+    record = json.loads((root / "world.json").read_text())
+    (root / "world.json").write_text(json.dumps({**record, "format": 1}))
+    old_ds = FloNaDataset(root)
+    for s in ds.scenes():
+        assert np.array_equal(old_ds.trav_map(s.name), ds.trav_map(s.name))
+        assert old_ds.map_dir(s.name).name == s.name
+    assert validate_dataset(root) == []
+    with pytest.raises(ValueError, match=r"format 1 .*writes format 2; it still reads as it is;.*overwrite=true"):
+        generate_world(root, world_cfg(), seed=0, show_progress=False)
 
 
 def test_same_seed_same_bytes_other_seed_other_world(micro_world, tmp_path):

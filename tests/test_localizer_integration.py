@@ -5,16 +5,18 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import RELEASED_FLOORS, released_maps, released_trajectory
 from flona.config import compose
 from flona.data.episodes import trajectory_yaws
 from flona.data.reader import FloNaDataset
-from flona.data.transforms import prepare_image
+from flona.data.transforms import IMAGENET_MEAN, IMAGENET_STD, prepare_image
 from flona.evaluation.episode import EpisodeSpec
 from flona.evaluation.pose_sources import make_pose_source
 from flona.localization import F3LocLocalizer, LocalizerDataModule, RayCaster, floorplan_depths
 from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
 from flona.localization.evaluation import evaluate_localizer, evaluate_localizer_from_config
 from flona.localization.pose_source import LocalizerPose
+from flona.map_frame import MapFrame
 
 TINY_NET = dict(backbone="test_resnet", num_bins=16, embed_dim=32, num_heads=4)
 
@@ -246,3 +248,33 @@ def test_evaluate_localizer_on_a_tiny_checkpoint(micro_world, tmp_path):
     with pytest.raises(ValueError, match="sequence_length"):
         evaluate_localizer(ckpt, micro_world, out, sequence_length=10_000, frames_per_scene=1,
                            cache_dir=tmp_path / "tables")
+
+
+class HandMadeDepth(F3LocLocalizer):
+    """Exact floor-plan depths of the frames of the released data by hand, from its own geometry (not the
+    reader's): frame i of trajectory k of the n-th floor is the uniform colour (k, i, n)."""
+
+    def __init__(self):
+        super().__init__(num_columns=40, fov=45.0, **TINY_NET)
+        self.floors = [(name, RayCaster(released_maps(side, wall, box)[0], MapFrame(side, side), 20.0))
+                       for name, (_, side, wall, box, _) in RELEASED_FLOORS.items()]
+
+    def predict_depths_eval(self, images):
+        depths = []
+        for image in images:
+            k, i, n = np.rint((image[:, 0, 0].numpy() * IMAGENET_STD + IMAGENET_MEAN) * 255).astype(int)
+            name, caster = self.floors[n]
+            traj = released_trajectory(name, k)
+            pose = np.array([[*traj[i, :2], trajectory_yaws(traj)[i]]])
+            depths.append(floorplan_depths(caster, pose, 40, 45.0, self.hparams.d_min, self.hparams.d_max)[0])
+        return torch.from_numpy(np.stack(depths))
+
+
+def test_localizer_evaluates_on_the_released_data(released_pair, tmp_path):
+    """Floors 0 and 1 of one scene: the maps the reader finds are the ones the frames were taken in."""
+    loc = TrainedLocalizer(HandMadeDepth(), 32, TableSpec())
+    metrics = evaluate_localizer(loc, released_pair[1], tmp_path, frames_per_scene=8, sequence_length=8,
+                                 num_sequences=2, sequence_stride=1, seed=0)
+    assert metrics["scenes"] == ["Adrian_0", "Adrian_1"] and metrics["frames"] == 16
+    assert metrics["depth_l1_m"] < 1e-6  # the inner walls of the two floors differ: the wrong map would show
+    assert metrics["sequential"]["sequences"] == 2 and (tmp_path / "localization_metrics.json").is_file()

@@ -70,11 +70,16 @@ def _floor_shapes(w):
 
 def _no_trav_map(w):
     w[1].trav_map_path(w[2].name).unlink()
-    return w[2].name, "no traversability map"
+    return w[1].map_dir(w[2].name).name, "no traversability map"  # the floor-0 folder: <Scene>, no suffix
+
+
+def _no_map_folder(w):
+    shutil.rmtree(w[1].map_dir(w[2].name))
+    return "trav_maps", f"no map folder for scene {w[2].name}"
 
 
 @pytest.mark.parametrize("corrupt", [_corrupt_image, _wrong_shape, _nan, _truncated, _missing_frame, _on_obstacle,
-                                     _map_size, _floor_shapes, _no_trav_map])
+                                     _map_size, _floor_shapes, _no_trav_map, _no_map_folder])
 def test_validator_names_the_file_and_the_fault(world, corrupt, capsys):
     filename, message = corrupt(world)
     problems = validate_dataset(world[0])
@@ -92,3 +97,7 @@ def test_clean_world_passes(world, capsys):
 def test_missing_root(tmp_path):
     problems = validate_dataset(tmp_path / "nowhere")
     assert len(problems) == 1 and "not found" in problems[0].message
+
+
+def test_released_data_passes(released_pair):
+    assert validate_dataset(released_pair[1]) == []
