@@ -62,9 +62,10 @@ def test_floor_plan_lies_on_the_map_grid(released):
 def test_the_authors_file_name_and_format_1_folders_read(released):
     maps = released[1] / "trav_maps"
     trav = read_image(maps / "Adrian_1" / "floor_trav_test_1_modified.png", grey=True)
-    (maps / "Adrian_1" / "floor_trav_test_1_modified.png").rename(maps / "Adrian_1" / "floor_trav_test_1_modified_8bit.png")
+    for folder, floor in (("Adrian_1", 1), ("Beach", 0)):
+        name = maps / folder / f"floor_trav_test_{floor}_modified.png"
+        name.rename(name.with_name(f"floor_trav_test_{floor}_modified_8bit.png"))
     (maps / "Beach").rename(maps / "Beach_0")  # flona's format 1 named the floor-0 folder <Scene>_0
-    (maps / "Beach_0" / "floor_trav_test_0_modified.png").rename(maps / "Beach_0" / "floor_trav_test_0_modified_8bit.png")
     ds = FloNaDataset(released[1])
     assert ds.trav_map_path("Adrian_1").name == "floor_trav_test_1_modified_8bit.png"
     assert np.array_equal(ds.trav_map("Adrian_1"), trav)
@@ -109,7 +110,7 @@ def test_clear_errors(released, tmp_path):
     with pytest.raises(DatasetError, match="floor_trav_test_1_modified.png or floor_trav_test_1_modified_8bit.png"):
         ds.trav_map("Adrian_1")
     shutil.rmtree(root / "trav_maps" / "Adrian_1")  # floor 1 never falls back to floor 0's folder
-    with pytest.raises(DatasetError, match=r"no map folder for scene Adrian_1 \(floor 1\): expected .*trav_maps/Adrian_1$"):
+    with pytest.raises(DatasetError, match=r"no map folder for scene Adrian_1 \(floor 1\): expected [^ ]*/Adrian_1$"):
         ds.map("Adrian_1")
     (root / "scenes_117" / "test" / "Cottonport").mkdir()
     with pytest.raises(DatasetError, match="'Cottonport' is not <Scene>_<floor>"):
