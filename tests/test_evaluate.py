@@ -42,7 +42,7 @@ def _check_outputs(run_dir, metrics, n):
 
 def test_loc_astar_evaluates_and_resumes(micro_world, tmp_path):
     metrics = evaluate(eval_cfg(tmp_path, micro_world, "+experiment=loc_astar_gt", "logger=[csv,tensorboard]"))
-    _check_outputs(tmp_path, metrics, 3)
+    _check_outputs(tmp_path, metrics, 6)  # 6 pairs in the test scene (3 with frames)
     assert "rollout/sr/tau_d=0.3/tau_c=50" in (tmp_path / "csv" / "metrics.csv").read_text()
     assert list((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
     stamp = (tmp_path / "episodes.jsonl").stat().st_mtime_ns

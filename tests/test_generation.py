@@ -33,10 +33,18 @@ def test_world_layout_and_contents(micro_world):
     assert [s.split for s in ds.scenes()] == ["train", "test"]  # one of two scenes held out
     test = ds.scenes("test")[0]
     pairs = ds.test_episodes(test.name)
-    assert len(pairs) == 3  # tiny: 4 pairs per test scene, but the micro world has 3 episodes there
+    # tiny: 6 pairs per test scene; the micro world renders 3 episodes there, the other 3 are pairs only
+    assert len(pairs) == 6 and [p["traj"] for p in pairs] == list(range(6))
+    assert ds.trajectory_ids(test.name) == [0, 1, 2]
     for pair in pairs:
-        traj = ds.trajectory(test.name, pair["traj"])
-        assert np.allclose(pair["goal"], traj[-1, :2]) and np.allclose(pair["start"], traj[0, :2])
+        if pair["traj"] < 3:
+            traj = ds.trajectory(test.name, pair["traj"])
+            assert np.allclose(pair["goal"], traj[-1, :2]) and np.allclose(pair["start"], traj[0, :2])
+            assert "expert_path" not in pair
+        else:  # a pair without frames carries its expert path from start to goal
+            path = np.asarray(pair["expert_path"])
+            assert np.allclose(path[0], pair["start"]) and np.linalg.norm(path[-1] - pair["goal"]) <= 6 * 0.045
+        assert pair["shortest_path_length"] >= np.linalg.norm(np.subtract(pair["goal"], pair["start"])) - 1e-6
     assert set(ds.floor_shapes) == {s.name for s in ds.scenes()}
     for s in ds.scenes():
         assert ds.floor_shapes[s.name] == ds.map(s.name).shape[1]
@@ -118,12 +126,13 @@ def test_two_workers_give_the_same_world(micro_world, tmp_path):
 
 def test_resume_after_interrupted_run(micro_world, tmp_path, monkeypatch):
     root = tmp_path / "resumed"
+    first, second = plan_world(world_cfg(), 0)
     calls = {"n": 0}
     original = SceneWriter.write_episode
 
     def dying(self, *args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == 4:  # the first scene has 2 episodes: die inside the second scene
+        calls["n"] += self.name == second.name
+        if calls["n"] == 2:  # die inside the second scene
             raise KeyboardInterrupt
         return original(self, *args, **kwargs)
 
@@ -131,7 +140,6 @@ def test_resume_after_interrupted_run(micro_world, tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         generate_world(root, world_cfg(), seed=0, show_progress=False)
     monkeypatch.setattr(SceneWriter, "write_episode", original)
-    first, second = plan_world(world_cfg(), 0)
     done = root / "scenes_2" / first.split / first.name
     assert done.is_dir() and not (root / "scenes_2" / second.split / second.name).exists()
     stamp = (done / "traj_0" / "traj_0.npy").stat().st_mtime_ns

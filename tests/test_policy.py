@@ -31,7 +31,8 @@ def make_batch(b=4, seed=0):
                 position=position, yaw=yaw,
                 heading_point=position + 0.27 * torch.stack([yaw.cos(), yaw.sin()], -1),
                 goal=torch.rand(b, 2, generator=g) * 4 - 2, waypoints=waypoints,
-                distance=torch.rand(b, generator=g) * 5)
+                distance=torch.rand(b, generator=g) * 5, goal_vector=torch.rand(b, 3, generator=g) * 2 - 1,
+                route=torch.rand(b, 8, 2, generator=g) * 2 - 1)
 
 
 def seeded(seed=0):
@@ -239,3 +240,22 @@ def test_model_configs_compose_and_instantiate(name, variant):
     assert policy.hparams["loss_weights"] == {"diffusion": 1.0, "distance": 0.001, "pose": 0.005}
     loss, _ = policy(make_batch(2) | {"waypoints": torch.zeros(2, 32, 2)})
     assert torch.isfinite(loss)
+
+
+def test_relative_condition_reads_the_route_unless_the_floor_plan_is_masked():
+    relative = dict(inputs=dict(condition="relative", route_points=8))
+    batch = make_batch(3)
+    moved = batch | {"route": batch["route"].flip(1)}
+    for variant, matters in (("loc", True), ("loc_diff", False)):
+        policy = tiny_policy(variant, **relative).eval()
+        a = policy.predict_action_chunk(batch, generator=seeded())
+        b = policy.predict_action_chunk(moved, generator=seeded())
+        assert (not torch.allclose(a, b)) == matters, variant
+    # the world coordinates no longer enter: shifting pose and goal together changes nothing
+    policy = tiny_policy("loc", **relative).eval()
+    shifted = batch | {"position": batch["position"] + 3.0, "goal": batch["goal"] + 3.0,
+                       "heading_point": batch["heading_point"] + 3.0}
+    torch.testing.assert_close(policy.predict_action_chunk(batch, generator=seeded(), frame="robot"),
+                               policy.predict_action_chunk(shifted, generator=seeded(), frame="robot"))
+    with pytest.raises(ValueError, match="model.inputs.condition"):
+        tiny_policy("naive", **relative)

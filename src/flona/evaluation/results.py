@@ -98,7 +98,8 @@ def compute_metrics(run_dir: str | Path, method: str = "", tau_d: Sequence[float
                     tau_c: Sequence[float] = TAU_C, keys: Iterable[tuple[str, int]] | None = None) -> dict:
     """The metrics.json dict of the episodes in ``run_dir`` (all, or those of ``keys``)."""
     metric = NavigationMetrics(tau_d, tau_c)
-    for record, states in load_results(run_dir, keys):
+    # in episode order, whatever order they were written in: float sums then agree to the last digit
+    for record, states in sorted(load_results(run_dir, keys), key=lambda rs: (rs[0]["scene"], rs[0]["traj"])):
         metric.update([states], [record["goal"]], [record["shortest_path_length"]])
     values = {k: v.double().cpu().numpy() for k, v in metric.compute().items()}
     grid = {name: {_key(d): {_key(c): float(values[name][i, j]) for j, c in enumerate(metric.tau_c)}

@@ -1,0 +1,173 @@
+"""The policy's input builder: the route cue, the robot-frame goal, and training and rollout inputs built
+by the same code."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from flona.config import to_dataclass
+from flona.data.datamodule import FloNaDataModule
+from flona.data.episodes import trajectory_yaws
+from flona.data.inputs import InputConfig, PolicyInputs, goal_vector
+from flona.data.reader import FloNaDataset
+from flona.data.segments import SegmentConfig, SegmentSampler
+from flona.evaluation.agents import FloDiffAgent
+from flona.evaluation.rollout import Observation
+from flona.map_frame import MapFrame
+from flona.planning.route import RouteGrid, route_ahead
+
+RELATIVE = InputConfig(condition="relative", route_points=8, route_spacing=0.25, route_clearance=0.1)
+
+
+@pytest.fixture(scope="module")
+def two_rooms():
+    """A 6 m x 4 m floor plan (1 cm/px): outer walls and a wall at x = 0 with a 0.9 m door at y in [1, 1.9]."""
+    frame = MapFrame(400, 600, 0.01)
+    plan = np.full((400, 600), 255, np.uint8)
+    plan[:10], plan[-10:], plan[:, :10], plan[:, -10:] = 0, 0, 0, 0
+    plan[:, 295:305] = 0
+    rows = frame.world_to_index(np.array([[0.0, 1.0], [0.0, 1.9]]))[0]
+    plan[rows[0]:rows[1], 295:305] = 255
+    return plan, frame
+
+
+def _door_crossing(route: np.ndarray) -> float:
+    """y where the route crosses the wall line x = 0."""
+    i = np.flatnonzero(np.diff(np.sign(route[:, 0])) != 0)[0]
+    a, b = route[i], route[i + 1]
+    return float(a[1] + (b[1] - a[1]) * (0 - a[0]) / (b[0] - a[0]))
+
+
+def test_route_goes_through_the_door_and_keeps_clear_of_its_jambs(two_rooms):
+    plan, frame = two_rooms
+    start, goal = np.array([-2.0, -1.0]), np.array([2.0, -1.0])
+    roomy = RouteGrid(plan, frame, radius=0.18, clearance=0.1).route(start, goal)
+    tight = RouteGrid(plan, frame, radius=0.18, clearance=0.0).route(start, goal)
+    assert np.allclose(roomy[0], start) and np.allclose(roomy[-1], goal)
+    # the door spans y in [1.0, 1.9]: without clearance the route grazes the near jamb (radius only),
+    # with it it keeps about radius + clearance from it
+    assert _door_crossing(tight) - 1.0 < 0.18 + 0.04
+    assert _door_crossing(roomy) - 1.0 >= 0.18 + 0.09 and 1.9 - _door_crossing(roomy) >= 0.18 + 0.09
+
+
+def test_route_cue_is_robot_frame_points_held_at_the_goal(two_rooms):
+    plan, frame = two_rooms
+    builder = PolicyInputs(RELATIVE, image_size=32)
+    position, goal = np.array([-2.0, -1.0]), np.array([-2.0, 0.5])  # 1.5 m straight "north" (+y)
+    route = builder.route("A_0", plan, frame, position, math.pi / 2, goal)  # facing the goal
+    assert route.shape == (8, 2) and route.dtype == np.float32
+    metres = route * (8 * 0.25)
+    np.testing.assert_allclose(metres[:6, 0], 0.25 * np.arange(1, 7), atol=0.03)  # ahead, every 0.25 m
+    np.testing.assert_allclose(metres[:, 1], 0.0, atol=0.03)
+    np.testing.assert_allclose(metres[6:], [[1.5, 0.0], [1.5, 0.0]], atol=0.03)  # held at the goal
+    # turned 90 degrees to the right of the goal, the same route lies to the robot's left (+y)
+    turned = builder.route("A_0", plan, frame, position, 0.0, goal) * 2.0
+    np.testing.assert_allclose(turned[:6, 1], 0.25 * np.arange(1, 7), atol=0.03)
+    # through the door: the first points head for the door (north-east), not straight at the wall
+    east = builder.route("A_0", plan, frame, position, 0.0, np.array([2.0, -1.0])) * 2.0
+    assert east[3, 1] > 0.3
+
+
+def test_route_ahead_pads_short_routes():
+    route = np.array([[0.0, 0.0], [0.5, 0.0]])
+    np.testing.assert_allclose(route_ahead(route, 4, 0.2), [[0.2, 0], [0.4, 0], [0.5, 0], [0.5, 0]])
+
+
+def test_goal_vector_is_scaled_to_about_one():
+    v = goal_vector(np.array([1.0, 1.0]), math.pi / 2, np.array([1.0, 4.0]))  # 3 m straight ahead
+    np.testing.assert_allclose(v, [1.0, 0.0, math.tanh(0.6)], atol=1e-6)
+    near = goal_vector(np.zeros(2), 0.0, np.array([0.0, -0.5]))  # 0.5 m to the right: kept in metres
+    np.testing.assert_allclose(near, [0.0, -0.5, math.tanh(0.1)], atol=1e-6)
+
+
+def test_training_and_rollout_inputs_are_equal_for_the_same_state(micro_world):
+    """A training sample and the agent's batch for the same frames, pose and goal hold the same inputs."""
+    cfg = SegmentConfig(context_size=3, horizon=8, image_size=32, goal_min_offset=1, inputs=RELATIVE)
+    ds = FloNaDataset(micro_world)
+    sampler = SegmentSampler(ds, cfg)
+    scene, k = sampler.episodes("train")[0]
+    traj = sampler.trajectory(scene, k)
+    t, g = 5, 30
+    sample = sampler.sample(scene, k, t, g)
+
+    class Policy:  # the agent only reads the input settings here
+        inputs_cfg = RELATIVE
+
+    agent = FloDiffAgent(Policy(), context_size=3, image_size=32)
+    frames = [ds.frame(scene, k, i) for i in range(t - 3, t + 1)]
+    obs = Observation(0, True, scene, ds.floor_plan(scene), ds.map_frame(scene), frames[-1], frames[:-1],
+                      traj[t, :2], float(trajectory_yaws(traj[t:t + 1])[0]), traj[g, :2])
+    batch = agent.batch([obs])
+    assert set(batch) == set(sample) - {"waypoints", "distance"}
+    for key, value in batch.items():
+        if key == "heading_point":  # the data's look-at point vs one along the yaw: the same direction
+            d1, d2 = sample[key] - sample["position"], value[0].numpy() - sample["position"]
+            assert float(np.cross(d1, d2)) == pytest.approx(0.0, abs=1e-4)
+            continue
+        np.testing.assert_allclose(value[0].numpy(), sample[key], rtol=0, atol=1e-6, err_msg=key)
+
+
+def test_off_path_samples_keep_their_episode_goal(tmp_path):
+    from flona.config import compose
+    from flona.data.generation import generate_world
+    from conftest import MICRO_WORLD
+
+    generate_world(tmp_path, compose("generate", [*MICRO_WORLD, "world.episodes.recovery_per_episode=2"]).world,
+                   seed=0, workers=1, show_progress=False)
+    ds = FloNaDataset(tmp_path)
+    cfg = SegmentConfig(horizon=8, image_size=32, goal_min_offset=1, recovery_episodes=True, inputs=RELATIVE)
+    sampler = SegmentSampler(ds, cfg)
+    keys = sampler.episodes("train")
+    off = [key for key in keys if key in sampler.recovery]
+    assert off and len(off) < len(keys)
+    rng = np.random.default_rng(0)
+    for scene, k in off:
+        info = sampler.recovery[(scene, k)]
+        traj = sampler.trajectory(scene, k)
+        t, g = sampler.draw_indices(rng, len(traj), info)
+        assert g == info["frames_to_goal"] - 1
+        s = sampler.sample(scene, k, t, g)
+        np.testing.assert_allclose(s["goal"], info["goal"], atol=1e-6)
+        # targets lie on the episode's own frames: the way back from the off-path pose
+        np.testing.assert_allclose(s["waypoints"][0], sampler.labels(scene, k, t, g)[2][0])
+    # without recovery_episodes they are left out
+    assert len(SegmentSampler(ds, SegmentConfig(horizon=8, image_size=32)).episodes("train")) == len(keys) - len(off)
+    dm = FloNaDataModule(str(tmp_path), horizon=8, image_size=32, goal_min_offset=1, recovery_episodes=True,
+                         recovery_share=0.3, inputs=vars(RELATIVE), num_workers=0, segments_per_episode=4)
+    dm.setup()
+    counts = dm.train_set.segment_counts()
+    is_off = np.array([key in dm.train_set.sampler.recovery for key in dm.train_set.episode_keys])
+    assert counts[is_off].sum() / counts.sum() == pytest.approx(0.3, abs=0.1)
+
+
+def test_fitted_action_range_covers_the_training_steps(micro_world):
+    from test_policy import tiny_policy
+
+    dm = FloNaDataModule(str(micro_world), horizon=8, image_size=32, goal_min_offset=1, num_workers=0)
+    waypoints = dm.training_waypoints(256)
+    assert waypoints.shape == (256, 8, 2)
+    policy = tiny_policy(normalizer=dict(fit=True))
+    policy.fit_normalizer(waypoints)
+    low, high = policy.normalizer.low, policy.normalizer.high
+    assert (high - low < torch.tensor([7.5, 8.0])).all()  # tighter than the authors' fixed range
+    encoded = policy.normalizer.encode(waypoints)
+    assert encoded.abs().max() <= 1.0 / (1 + 2 * 0.1) + 1e-5  # the margin stays free on both sides
+    torch.testing.assert_close(policy.normalizer.decode(encoded), waypoints, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("condition", "polar", "model.inputs.condition"), ("route_points", -1, "route_points"),
+    ("route_spacing", 0.0, "route_spacing"), ("route_clearance", -0.1, "route_clearance")])
+def test_bad_input_settings_name_the_key(key, value, match):
+    with pytest.raises(ValueError, match=match):
+        to_dataclass(InputConfig, {key: value}, "model.inputs")
+
+
+@pytest.mark.parametrize("kw, match", [(dict(recovery_share=1.0), "recovery_share"),
+                                       (dict(recovery_start_prob=1.5), "recovery_start_prob"),
+                                       (dict(goal_min_offset=0), "goal_min_offset")])
+def test_bad_sampling_settings_name_the_key(kw, match):
+    with pytest.raises(ValueError, match=match):
+        SegmentConfig(**kw)
