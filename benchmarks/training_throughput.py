@@ -34,7 +34,8 @@ def synthetic_batch(b: int, size: int, context: int, horizon: int):
                 floor_plan=torch.randn(b, 3, size, size, generator=g), position=position, yaw=yaw,
                 heading_point=position + 0.27 * torch.stack([yaw.cos(), yaw.sin()], -1),
                 goal=torch.rand(b, 2, generator=g) * 8 - 4, waypoints=waypoints,
-                distance=torch.rand(b, generator=g) * 100)
+                distance=torch.rand(b, generator=g) * 100, goal_vector=torch.rand(b, 3, generator=g) * 2 - 1,
+                route=torch.rand(b, 8, 2, generator=g) * 2 - 1)
 
 
 def measure(model: str, batch_size: int, tuned: bool, steps: int, warmup: int, threads: int, queue) -> None:
@@ -47,7 +48,8 @@ def measure(model: str, batch_size: int, tuned: bool, steps: int, warmup: int, t
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
-    overrides = ["+experiment=loc_gt", *MODELS[model]]
+    # the learning-rate schedule does not change a step's cost; a constant one needs no Trainer
+    overrides = ["+experiment=loc_gt", "model.lr_scheduler.name=constant", *MODELS[model]]
     if not tuned:
         overrides += ["model.encoder.channels_last=false", "model.optimizer.fused=false"]
     cfg = compose("train", overrides)
