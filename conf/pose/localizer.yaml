@@ -12,4 +12,4 @@ temperature: null           # likelihood exp(-L1 / temperature), L1 in metres; n
 root: ${data.root}          # the dataset whose floor plans the episodes' scenes use
 table_cache_dir: ${paths.data_dir}/ray_tables   # ray tables per scene (file names carry a map hash)
 device: cpu
-seed: 0                     # odometry noise per episode drawn from (seed, episode)
+seed: ${seed}               # the run's seed: odometry noise per episode drawn from (seed, episode)

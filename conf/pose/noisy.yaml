@@ -2,4 +2,4 @@
 name: noisy
 noise_std: 0.1        # metres, on x and on y
 yaw_noise_std: 0.0    # radians
-seed: 0
+seed: ${seed}         # the run's seed: the noise of each episode is drawn from (seed, episode)

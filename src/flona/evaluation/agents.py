@@ -115,17 +115,25 @@ class FloDiffAgent:
     Per episode it keeps the last ``context_size + 1`` prepared frames (oldest first; at the start of an
     episode the oldest is repeated, as the training samples do); floor plans are prepared once per scene.
     ``heading_point`` is ``look_ahead`` metres ahead of the estimate along its yaw (the data's look-at point).
+
+    Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
+    and the policy always runs on batches of exactly ``policy_batch_size`` observations (the last one padded
+    with copies of the last observation). Batched float arithmetic differs in the last bits between batch
+    shapes (CPU and GPU kernels pick their blocking by shape), and a closed loop turns such bits into
+    different trajectories; with one fixed shape a plan depends only on its own observation and seed, not on
+    how many observations came in the call or which.
     """
 
     uses_images = True
 
     def __init__(self, policy, context_size: int = 3, image_size: int = 96, num_samples: int = 30,
-                 look_ahead: float = 0.27, device: torch.device | str | None = None):
-        if context_size < 0 or image_size < 16 or num_samples < 1:
-            raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16 and num_samples >= 1 required, "
-                             f"got {context_size}, {image_size}, {num_samples}")
+                 look_ahead: float = 0.27, device: torch.device | str | None = None, policy_batch_size: int = 16):
+        if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
+            raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
+                             f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
+                             f"{policy_batch_size}")
         self.policy, self.context_size, self.image_size = policy, context_size, image_size
-        self.num_samples, self.look_ahead = num_samples, look_ahead
+        self.num_samples, self.look_ahead, self.policy_batch_size = num_samples, look_ahead, policy_batch_size
         self.device = torch.device(device) if device is not None else None
         self._frames: dict[int, deque] = {}
         self._plans: dict[str, torch.Tensor] = {}
@@ -167,24 +175,31 @@ class FloDiffAgent:
 
         if not observations:
             return []
-        device = self._device()
-        batch = {k: v.to(device) for k, v in self.batch(observations).items()}
+        device, n, k = self._device(), len(observations), self.policy_batch_size
+        pad = -n % k  # rows repeating the last observation, so that every call has k rows
+        inputs = {key: torch.cat([v, v[-1:].expand(pad, *v.shape[1:])]) for key, v in self.batch(observations).items()}
+        seeds = [o.seed for o in observations] + [observations[-1].seed] * pad
         was_training = getattr(self.policy, "training", False)
         if hasattr(self.policy, "eval"):
             self.policy.eval()
+        chunks = []
         try:
             with torch.no_grad():
-                local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples, frame="robot")
-                # placed at the pose the agent was given, so that the rollout executes exactly the robot-frame
-                # motion (for Naive-FloDiff, whose own pose estimate differs, too)
-                chunk = rotate(local, batch["yaw"]) + batch["position"][:, None]
+                for start in range(0, n + pad, k):
+                    batch = {key: v[start:start + k].to(device) for key, v in inputs.items()}
+                    generators = [torch.Generator().manual_seed(s) for s in seeds[start:start + k]]
+                    local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples,
+                                                             generator=generators, frame="robot")
+                    # placed at the pose the agent was given, so that the rollout executes exactly the
+                    # robot-frame motion (for Naive-FloDiff, whose own pose estimate differs, too)
+                    chunks.append(rotate(local, batch["yaw"]) + batch["position"][:, None])
         finally:
             if was_training:
                 self.policy.train()
-        if chunk.ndim != 3 or chunk.shape[0] != len(observations) or chunk.shape[2] != 2:
-            raise ValueError(f"predict_action_chunk returned shape {tuple(chunk.shape)}, "
-                             f"expected ({len(observations)}, H_p, 2)")
-        return list(chunk.detach().to("cpu", torch.float64).numpy())
+        chunk = torch.cat(chunks)
+        if chunk.ndim != 3 or chunk.shape[0] != n + pad or chunk.shape[2] != 2:
+            raise ValueError(f"predict_action_chunk returned shape {tuple(chunks[0].shape)}, expected ({k}, H_p, 2)")
+        return list(chunk[:n].detach().to("cpu", torch.float64).numpy())
 
     def forget(self, key: int) -> None:
         self._frames.pop(key, None)

@@ -64,9 +64,18 @@ class EpisodeSpec:
         return self.scene, self.traj
 
 
-def episode_seed(seed: int, spec: EpisodeSpec) -> list[int]:
-    """Seed material of one episode: the same whatever the batch, order or process it runs in."""
-    return [int(seed), zlib.crc32(spec.scene.encode("utf-8")), spec.traj % (1 << 32)]
+def episode_seed(seed: int, spec: EpisodeSpec, stream: str) -> list[int]:
+    """Seed material of one random stream of one episode (``stream`` names what draws from it: "turns",
+    "pose", ...): the same whatever the batch, order, process or resumption it runs in, and distinct
+    for every (seed, scene, traj, stream)."""
+    return [int(seed), zlib.crc32(spec.scene.encode("utf-8")), spec.traj % (1 << 32),
+            zlib.crc32(stream.encode("utf-8"))]
+
+
+def plan_seed(seed: int, spec: EpisodeSpec, plan: int) -> int:
+    """The 64-bit seed of the agent's random draws for the episode's ``plan``-th plan (0: the first)."""
+    state = np.random.SeedSequence([*episode_seed(seed, spec, "agent"), int(plan)]).generate_state(1, np.uint64)
+    return int(state[0])
 
 
 @dataclass

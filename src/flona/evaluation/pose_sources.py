@@ -65,7 +65,7 @@ class NoisyPose:
         return NoisyPose(self.noise_std, self.yaw_noise_std, self.seed)
 
     def reset(self, episode: EpisodeSpec) -> None:
-        self.rng = np.random.default_rng(episode_seed(self.seed, episode))
+        self.rng = np.random.default_rng(episode_seed(self.seed, episode, "pose"))
 
     def estimate(self, true_x, true_y, true_yaw, image=None) -> tuple[float, float, float]:
         if self.rng is None:

@@ -6,6 +6,12 @@ executed by the episode's ``EpisodeRun`` (see ``episode`` for the rules). The si
 checks, rendering) lives in ``SimBackend`` objects, in this process (``workers=0``) or in worker
 processes (spawned) that each own a share of the running episodes; finished episodes hand their
 slot to the next waiting one, so the batch stays full.
+
+Reproducibility: every random draw of an episode comes from its own stream, seeded by the run's seed and
+the episode (``episode.episode_seed``): the recovery turns, the pose source's noise and, per plan, the
+agent's (``Observation.seed``). An episode's trajectory therefore does not depend on the other episodes
+of its batch, the batch size, the worker processes or on whether the run was resumed (up to the last
+bits of batched float arithmetic in the policy, which differ between batch sizes on some kernels).
 """
 
 from __future__ import annotations
@@ -19,7 +25,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from flona.evaluation.episode import EpisodeResult, EpisodeRun, EpisodeSpec, TraversabilityCheck, episode_seed
+from flona.evaluation.episode import (EpisodeResult, EpisodeRun, EpisodeSpec, TraversabilityCheck, episode_seed,
+                                      plan_seed)
 from flona.evaluation.protocol import RolloutProtocol
 from flona.map_frame import DEFAULT_RESOLUTION, MapFrame
 from flona.scenes import Scene, floor_plan, map_frame_for, traversability_map
@@ -69,6 +76,8 @@ class Observation:
     position: np.ndarray  # (2,) estimate
     yaw: float  # estimate
     goal: np.ndarray  # (2,)
+    seed: int = 0  # seeds the agent's random draws for this plan (``episode.plan_seed``: run seed, episode,
+    #                plan index), so a plan does not depend on the rest of the batch
 
 
 class SimBackend:
@@ -116,10 +125,11 @@ class SimBackend:
             world = self._world(run.spec.scene)[0]
             image = world.render(*run.pose)
             recent = [world.render(*pose) for pose in run.passed[-context:]] if context else []
-        return {"slot": slot, "result": None, "pose": run.pose, "image": image, "recent": recent}
+        return {"slot": slot, "result": None, "pose": run.pose, "plans": run.plans, "image": image,
+                "recent": recent}
 
     def start(self, slot: int, spec: EpisodeSpec, render: bool, context: int) -> dict:
-        rng = np.random.default_rng(episode_seed(self.seed, spec))
+        rng = np.random.default_rng(episode_seed(self.seed, spec, "turns"))
         self.runs[slot] = EpisodeRun(spec, self.protocol, self._checker(spec.scene), rng)
         return self._view(slot, render, context)
 
@@ -229,7 +239,8 @@ def run_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scenes: Ma
     scene name -> SceneAssets for every episode's scene; ``camera``: the frames' camera (match the training
     data); ``on_result`` is called with each result as its episode ends (to write it out). ``pool``: an
     open SimPool to use and leave open (it saves the worker start-up when rollouts repeat), made with the
-    same camera, protocol and seed; ``workers`` is then ignored.
+    same camera, protocol and seed; ``workers`` is then ignored. ``seed``: the run's seed, from which every
+    random draw of each episode is seeded (with the episode; see the module doc).
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -290,7 +301,8 @@ def run_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scenes: Ma
                 assets = scenes[spec.scene]
                 observations.append(Observation(slots[slot], slot in new, spec.scene, assets.floor_plan,
                                                 assets.frame, view["image"], view["recent"],
-                                                np.array(est[:2]), float(est[2]), np.array(spec.goal)))
+                                                np.array(est[:2]), float(est[2]), np.array(spec.goal),
+                                                plan_seed(seed, spec, view["plans"])))
             plans = agent.plan(observations)
             if len(plans) != len(observations):
                 raise ValueError(f"the agent returned {len(plans)} plans for {len(observations)} observations")

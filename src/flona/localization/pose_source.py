@@ -134,7 +134,7 @@ class LocalizerPose:
     def reset(self, episode: EpisodeSpec) -> None:
         self._clear()
         self._matcher = self.matcher(episode.scene)
-        self._rng = np.random.default_rng(episode_seed(self.seed, episode))
+        self._rng = np.random.default_rng(episode_seed(self.seed, episode, "odometry"))
         if self.mode == "filter":
             self._filter = HistogramFilter(self._matcher, *self.motion_std)
             if self.init == "start":

@@ -23,6 +23,7 @@ import lightning as L
 import torch
 import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
+from diffusers.utils.torch_utils import randn_tensor
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import nn
 
@@ -380,13 +381,21 @@ class FloDiffPolicy(L.LightningModule):
         """The EMA weights when EMA is enabled, else the live ones."""
         return self.ema_net if self.ema_net is not None else self.net
 
-    def _sample(self, net: FloDiffNet, enc: Encoded, num_samples: int, generator: torch.Generator | None):
-        """Denoise ``num_samples`` chunks per sample -> (B, num_samples, H, 2) robot-frame metres."""
+    def _sample(self, net: FloDiffNet, enc: Encoded, num_samples: int,
+                generator: torch.Generator | list[torch.Generator] | None):
+        """Denoise ``num_samples`` chunks per sample -> (B, num_samples, H, 2) robot-frame metres.
+
+        ``generator``: one (CPU) generator for the whole batch, a list of B, one per sample (that sample's
+        initial and step noise come from its own generator alone, whatever else is in the batch), or None
+        (the global RNG)."""
         b = enc.cond.shape[0]
+        if isinstance(generator, (list, tuple)):
+            if len(generator) != b:
+                raise ValueError(f"{len(generator)} generators for a batch of {b}: give one per sample")
+            generator = [g for g in generator for _ in range(num_samples)]  # one per chunk, in chunk order
         cond = enc.cond.repeat_interleave(num_samples, dim=0)
         shape = (b * num_samples, self.horizon, 2)
-        x = torch.randn(shape, generator=generator).to(cond) if generator is not None \
-            else torch.randn(shape, device=cond.device, dtype=cond.dtype)
+        x = randn_tensor(shape, generator=generator, device=cond.device, dtype=torch.float32).to(cond)
         scheduler = self.sample_scheduler
         scheduler.set_timesteps(self.diffusion_cfg.num_inference_steps)
         for t in scheduler.timesteps:
@@ -396,8 +405,12 @@ class FloDiffPolicy(L.LightningModule):
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict, num_samples: int = 1, average: bool = True,
-                             generator: torch.Generator | None = None, frame: str = "world") -> torch.Tensor:
+                             generator: torch.Generator | list[torch.Generator] | None = None,
+                             frame: str = "world") -> torch.Tensor:
         """Waypoints in metres: (B, H, 2), or (B, num_samples, H, 2) with ``average=False``.
+
+        ``generator``: CPU generator(s) of the diffusion noise, one for the batch or a list of B, one per
+        sample (see ``_sample``); None uses the global RNG.
 
         ``frame="world"`` places the chunk at ``position`` and ``yaw`` of the batch (naive: at its own
         predicted pose, the yaw pointing at its predicted heading point); ``frame="robot"`` returns it in

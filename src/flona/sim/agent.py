@@ -7,8 +7,10 @@ of earlier positions when a body is teleported, so the answer depended on the or
 (measured: 1 of 3,000 random points changed with the order).
 
 The body has a mass (pybullet gives a body of mass 0 no contacts with static geometry; the world's
-gravity is off, and the body is never stepped, only moved) and no visual shape, so the camera never
-sees it. Floor parts are skipped; the cylinder also stands ``lift`` metres above the floor.
+gravity is off, and the body is never stepped, only moved) and is drawn fully transparent: pybullet
+renders a body without a visual shape by its collision shape, and the cylinder, left where the last
+check put it (maybe another episode's position in the same world), would show in the frames.
+Floor parts are skipped; the cylinder also stands ``lift`` metres above the floor.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ class AgentBody:
         self.radius, self.height, self.z = radius, height, lift + height / 2
         shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=self.client)
         self.body = pb.createMultiBody(1.0, shape, -1, [0.0, 0.0, self.z], physicsClientId=self.client)
+        pb.changeVisualShape(self.body, -1, rgbaColor=[1.0, 1.0, 1.0, 0.0], physicsClientId=self.client)
         self.skipped = {self.body} | {b for b, p in zip(world.bodies, world.scene.parts) if p.kind == "floor"}
 
     def collides(self, x: float, y: float) -> bool:
