@@ -25,6 +25,10 @@ evaluation:
   batch_size: 16          # episodes advanced in lockstep: one batched policy call per round
   workers: 0              # simulation worker processes (0: in this process)
   num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default)
+  policy_batch_size: 16   # the policy always runs on exactly this many observations (padded): its float
+  #                         arithmetic, and so every trajectory, then does not depend on batch_size, on the
+  #                         episodes sharing a round or on a resumption; keep it a multiple of 8 (the CPU
+  #                         kernels give the last rows of other sizes different bits)
   device: cpu             # cuda for the policy on a GPU
   plots: 6                # the first k episodes drawn over their floor plans
   resume: true            # keep episodes already written in run_dir

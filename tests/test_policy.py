@@ -168,6 +168,32 @@ def test_ddim_inference_is_deterministic_with_a_generator():
     assert torch.equal(a, policy.predict_action_chunk(batch, num_samples=3, generator=seeded(1)))
 
 
+@pytest.mark.parametrize("variant", ["loc", "naive"])
+def test_per_sample_generators_make_each_chunk_independent_of_the_batch(variant):
+    policy = tiny_policy(variant)
+    others, target = make_batch(16, seed=1), make_batch(1, seed=2)
+
+    def chunk_at(row, seed=7):  # the target's chunks at ``row`` of a batch of 16, other rows random
+        batch = {k: v.clone() for k, v in others.items()}
+        for k in batch:
+            batch[k][row] = target[k][0]
+        generators = [seeded(100 + i) for i in range(16)]
+        generators[row] = seeded(seed)
+        return policy.predict_action_chunk(batch, num_samples=3, average=False, generator=generators)[row]
+
+    first = chunk_at(0)
+    assert torch.equal(first, chunk_at(5)) and torch.equal(first, chunk_at(15))
+    copies = {k: v.expand(16, *v.shape[1:]).clone() for k, v in target.items()}
+    rows = policy.predict_action_chunk(copies, num_samples=3, average=False, generator=[seeded(7) for _ in range(16)])
+    assert all(torch.equal(first, row) for row in rows)
+    # alone: the same noise, batched float arithmetic of another shape (it differs in the last bits)
+    alone = policy.predict_action_chunk(target, num_samples=3, average=False, generator=[seeded(7)])[0]
+    assert torch.allclose(alone, first, atol=1e-5)
+    assert not torch.allclose(chunk_at(0, seed=8), first, atol=1e-3)
+    with pytest.raises(ValueError, match="one per sample"):
+        policy.predict_action_chunk(others, generator=[seeded(0)] * 3)
+
+
 def test_tiny_model_overfits_a_few_samples():
     policy = tiny_policy("loc", optimizer={"lr": 5e-3})
     optimizer = policy.configure_optimizers()

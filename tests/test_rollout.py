@@ -10,13 +10,14 @@ from flona.evaluation import (EpisodeSpec, GroundTruthPose, NoisyPose, Observati
                               completed_episodes, evaluate_episodes, make_pose_source, recompute_metrics,
                               run_episodes, scalars)
 from flona.evaluation.agents import FloDiffAgent, LocAStarAgent
-from flona.evaluation.episode import EpisodeRun
+from flona.evaluation.episode import EpisodeRun, episode_seed, plan_seed
 from flona.planning.grid import PlanningGrid, free_space, largest_component
 from flona.planning.paths import path_length, plan_path
 from flona.scenes import Scene, generate_scene
 from flona.sim.agent import AgentBody
 from flona.sim.camera import CameraConfig
 from flona.sim.world import SimWorld
+from test_policy import tiny_policy
 
 CAMERA = CameraConfig(resolution=32)
 OFFICIAL = dict(executed_steps=20, turn_direction="random", max_path_length=None, max_replans=90,
@@ -126,7 +127,7 @@ def test_loc_astar_plans_from_an_estimate_off_the_free_space(empty_scene):
     scenes, episodes = empty_scene
     a = scenes["E_0"]
     wall = a.frame.index_to_world(*[v[0] for v in np.nonzero(a.floor_plan == 0)])  # a pixel of a wall
-    obs = Observation(0, True, "E_0", a.floor_plan, a.frame, None, [], wall, 0.0, np.array(episodes[0].goal))
+    obs = Observation(0, True, "E_0", a.floor_plan, a.frame, None, [], wall, 0.0, np.array(episodes[0].goal), 0)
     (plan,) = LocAStarAgent().plan([obs])
     steps = np.linalg.norm(np.diff(np.concatenate([wall[None], plan]), axis=0), axis=1)
     assert plan.shape == (32, 2) and np.isfinite(plan).all() and np.all(steps <= 0.045 + 1e-9)
@@ -223,7 +224,7 @@ class StraightPolicy(torch.nn.Module):
         self.scale = torch.nn.Parameter(torch.tensor(0.045))
         self.seen = []
 
-    def predict_action_chunk(self, batch, num_samples=1, frame="world"):
+    def predict_action_chunk(self, batch, num_samples=1, generator=None, frame="world"):
         self.seen.append((self.training, num_samples, {k: tuple(v.shape) for k, v in batch.items()}))
         steps = self.scale * torch.arange(1, 33, dtype=torch.float32)
         if frame == "robot":
@@ -235,7 +236,7 @@ class StraightPolicy(torch.nn.Module):
 def test_flodiff_agent_builds_the_batch_contract(empty_scene):
     scenes, episodes = empty_scene
     policy = StraightPolicy().train()
-    agent = FloDiffAgent(policy, context_size=3, image_size=32, num_samples=4)
+    agent = FloDiffAgent(policy, context_size=3, image_size=32, num_samples=4, policy_batch_size=2)
     protocol = RolloutProtocol(max_replans=2, max_turns=1)
     results = run_episodes(agent, GroundTruthPose(), episodes[:2], scenes, protocol, CAMERA, batch_size=2)
     training, num_samples, shapes = policy.seen[0]
@@ -248,6 +249,46 @@ def test_flodiff_agent_builds_the_batch_contract(empty_scene):
         free = r.states[r.states[:, 4] == 0]
         heading = np.arctan2(free[1, 1] - free[0, 1], free[1, 0] - free[0, 0])
         assert heading == pytest.approx(r.spec.start[2], abs=1e-6)
+
+
+def test_the_collision_body_never_shows_in_the_frames(empty_scene):
+    scenes, episodes = empty_scene
+    x, y, yaw = episodes[0].start
+    with SimWorld(CAMERA) as world:
+        world.load_scene(scenes["E_0"].scene)
+        alone = world.render(x, y, yaw)
+        body = AgentBody(world)
+        for ahead in (0.5, 1.0):  # checked in front of the camera (another episode's position, say)
+            body.collides(x + ahead * math.cos(yaw), y + ahead * math.sin(yaw))
+            assert np.array_equal(world.render(x, y, yaw), alone)
+
+
+def test_seeds_depend_on_the_episode_stream_and_plan_alone():
+    a, b = EpisodeSpec("S", 0, (0.0, 0.0, 0.0), (1.0, 0.0), 1.0), EpisodeSpec("S", 1, (0.0, 0.0, 0.0), (1.0, 0.0), 1.0)
+    assert episode_seed(3, a, "turns") == episode_seed(3, EpisodeSpec("S", 0, (5.0, 5.0, 1.0), (2.0, 2.0), 3.0),
+                                                        "turns")
+    assert len({str(episode_seed(s, e, stream)) for s in (3, 4) for e in (a, b) for stream in ("turns", "pose")}) == 8
+    seeds = {plan_seed(s, e, k) for s in (3, 4) for e in (a, b) for k in range(3)}
+    assert len(seeds) == 12 and all(0 <= v < 2 ** 64 for v in seeds) and plan_seed(3, a, 1) == plan_seed(3, a, 1)
+
+
+def test_flodiff_trajectories_do_not_depend_on_the_batch(furnished_scene):
+    """The same episodes, batched differently or a part of them alone (a resumed run), give bitwise the same
+    trajectories; random turns, pose noise and diffusion noise are all drawn per episode."""
+    scenes, episodes = furnished_scene
+    protocol = RolloutProtocol(**{**OFFICIAL, "max_replans": 6})
+    policy = tiny_policy("loc")
+
+    def run(episodes, batch_size, seed=0):
+        agent = FloDiffAgent(policy, context_size=3, image_size=32, num_samples=2, policy_batch_size=8)
+        return [r.states for r in run_episodes(agent, NoisyPose(0.1, 0.05, seed=seed), episodes, scenes, protocol,
+                                               CAMERA, batch_size=batch_size, seed=seed)]
+
+    together = run(episodes, 4)
+    assert sum(int(s[:, 4].sum()) for s in together) > 0  # recovery turns were drawn
+    for states in (run(episodes, 1), run(episodes[1:], 3)):
+        assert all(np.array_equal(a, b) for a, b in zip(together[-len(states):], states))
+    assert not any(np.array_equal(a, b) for a, b in zip(together, run(episodes, 4, seed=1)))
 
 
 def test_configs_build_protocols_and_pose_sources():

@@ -9,6 +9,7 @@ rollout:
   max_episodes: 8          # a fixed subset of the test episodes, spread over the test scenes
   num_samples: 4           # diffusion samples averaged per plan
   batch_size: 8
+  policy_batch_size: 8     # the policy's fixed batch shape (see evaluation.policy_batch_size)
   protocol: ${rollout}
   pose: ${pose}
   plots: 4

@@ -17,19 +17,20 @@ class RolloutEvaluation(L.Callback):
 
     Logs ``rollout/sr/tau_d=../tau_c=..``, ``rollout/spl/...``, mean collisions, a heat map of SR over the
     tau_d x tau_c grid and the first episodes' paths over their floor plans (TensorBoard and wandb).
-    Files go to ``<out_dir>/epoch_<k>/`` in the evaluate layout.
+    Files go to ``<out_dir>/epoch_<k>/`` in the evaluate layout. Every epoch runs the same episodes with the
+    same seeds (``seed``, see ``flona.evaluation.rollout``), so epochs differ by the weights alone.
     """
 
     def __init__(self, root: str, out_dir: str, every_n_epochs: int = 5, max_episodes: int = 8,
                  num_samples: int = 4, batch_size: int = 8, protocol: DictConfig | dict | None = None,
-                 pose: DictConfig | dict | None = None, plots: int = 4, seed: int = 0):
+                 pose: DictConfig | dict | None = None, plots: int = 4, seed: int = 0, policy_batch_size: int = 8):
         if every_n_epochs < 1 or max_episodes < 1:
             raise ValueError("RolloutEvaluation: every_n_epochs and max_episodes must be >= 1")
         self.root, self.out_dir, self.every_n_epochs = root, Path(out_dir), every_n_epochs
         self.max_episodes, self.num_samples, self.batch_size = max_episodes, num_samples, batch_size
         self.protocol_cfg = OmegaConf.create(protocol or {})
         self.pose_cfg = OmegaConf.create(pose or {"name": "gt"})
-        self.plots, self.seed = plots, seed
+        self.plots, self.seed, self.policy_batch_size = plots, seed, policy_batch_size
         self._benchmark = None  # the test episodes and their scenes, loaded on the first rollout
 
     def _due(self, trainer: L.Trainer) -> bool:
@@ -48,7 +49,7 @@ class RolloutEvaluation(L.Callback):
         bench = self._benchmark
         agent = FloDiffAgent(pl_module, context_size=pl_module.hparams.context_size,
                              image_size=pl_module.hparams.image_size, num_samples=self.num_samples,
-                             device=pl_module.device)
+                             device=pl_module.device, policy_batch_size=self.policy_batch_size)
         run_dir = self.out_dir / f"epoch_{epoch:03d}"
         metrics = evaluate_episodes(agent, make_pose_source(self.pose_cfg), bench.episodes, bench.scenes,
                                     to_dataclass(RolloutProtocol, self.protocol_cfg, "rollout"), run_dir,

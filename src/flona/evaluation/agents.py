@@ -119,9 +119,10 @@ class FloDiffAgent:
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
     and the policy always runs on batches of exactly ``policy_batch_size`` observations (the last one padded
     with copies of the last observation). Batched float arithmetic differs in the last bits between batch
-    shapes (CPU and GPU kernels pick their blocking by shape), and a closed loop turns such bits into
-    different trajectories; with one fixed shape a plan depends only on its own observation and seed, not on
-    how many observations came in the call or which.
+    shapes (the kernels pick their blocking by shape), and a closed loop turns such bits into different
+    trajectories; with one fixed shape a plan depends only on its own observation and seed, not on how many
+    observations came in the call, which, or in which row. Keep ``policy_batch_size`` a multiple of 8: the
+    CPU kernels treat the last rows of other sizes differently (measured on the tiny test models).
     """
 
     uses_images = True
