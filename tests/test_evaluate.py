@@ -1,15 +1,22 @@
-"""``flona.evaluate``: both kinds of agent end to end, the files of DESIGN 1.4, resume, the callback, the report."""
+"""``flona.evaluate``: both kinds of agent end to end, the files of DESIGN 1.4, resume, reproducibility, the
+callback, the report."""
 
 import json
 
+import lightning as L
 import numpy as np
 import pytest
+import torch
+from hydra.utils import instantiate
 
+from flona.callbacks import RolloutEvaluation
 from flona.config import compose
 from flona.evaluate import evaluate
 from flona.evaluation.results import recompute_metrics
+from flona.localization import F3LocLocalizer
 from flona.report import main as report_main
 from flona.train import train
+from test_localizer_integration import TINY_NET
 from test_train import TINY_MODEL
 
 
@@ -24,6 +31,29 @@ def tiny_checkpoint(micro_world, tmp_path_factory):
     train(compose("train", ["+experiment=loc_gt", *TINY_MODEL, f"data.root={micro_world}", f"run_dir={run}",
                             "trainer.max_epochs=1"]))
     return run / "checkpoints" / "last.ckpt"
+
+
+def random_policy(experiment, root):
+    """A randomly initialised tiny FloDiff of ``experiment``."""
+    torch.manual_seed(0)
+    return instantiate(compose("train", [f"+experiment={experiment}", *TINY_MODEL, f"data.root={root}"]).model)
+
+
+@pytest.fixture(scope="module")
+def random_checkpoints(micro_world, tmp_path_factory):
+    """Checkpoints of randomly initialised tiny models: loc_gt and naive FloDiff, and a localizer."""
+    out = tmp_path_factory.mktemp("random_models")
+    paths = {}
+    for experiment in ("loc_gt", "naive"):
+        model = random_policy(experiment, micro_world)
+        paths[experiment] = out / f"{experiment}.ckpt"
+        torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams),
+                    "pytorch-lightning_version": L.__version__}, paths[experiment])
+    localizer = F3LocLocalizer(num_columns=8, fov=45.0, **TINY_NET)
+    paths["localizer"] = out / "localizer.ckpt"
+    torch.save({"state_dict": localizer.state_dict(), "hyper_parameters": dict(localizer.hparams),
+                "datamodule_hyper_parameters": {"image_size": 32, "table_cell": 0.2}}, paths["localizer"])
+    return paths
 
 
 def _check_outputs(run_dir, metrics, n):
@@ -57,6 +87,51 @@ def test_flodiff_checkpoint_evaluates(micro_world, tiny_checkpoint, tmp_path):
                                 "evaluation.num_samples=1", "evaluation.max_episodes=2"))
     _check_outputs(tmp_path, metrics, 2)
     assert report_main([str(tmp_path)]) == 0
+
+
+def repeated_outputs(run_dir):
+    """What must repeat between evaluations: the trajectory files' bytes, metrics.json, the episode records."""
+    trajectories = {p.name: p.read_bytes() for p in (run_dir / "trajectories").iterdir()}
+    records = sorted((run_dir / "episodes.jsonl").read_text().splitlines())  # written in the order episodes end
+    return trajectories, (run_dir / "metrics.json").read_bytes(), records
+
+
+POSE_SOURCES = {"gt": ["pose=gt"],
+                "noisy": ["pose=noisy", "pose.noise_std=0.2", "pose.yaw_noise_std=0.1", "rollout=official"],
+                "localizer": ["pose=localizer", "pose.odometry_noise=[0.05,0.05]"]}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pose", list(POSE_SOURCES))
+@pytest.mark.parametrize("experiment", ["loc_gt", "naive"])
+def test_evaluation_is_reproducible(experiment, pose, micro_world, random_checkpoints, tmp_path):
+    """Twice the same, in batches of 1 with worker processes or of 8 without, interrupted and resumed: the
+    same trajectories, metrics and records, byte for byte."""
+    args = [f"+experiment={experiment}", f"ckpt_path={random_checkpoints[experiment]}", *POSE_SOURCES[pose],
+            "evaluation.num_samples=2", "rollout.max_replans=5", "logger=none"]
+    if pose == "localizer":
+        args += [f"pose.checkpoint={random_checkpoints['localizer']}", f"pose.table_cache_dir={tmp_path / 'tables'}"]
+
+    def run(name, *overrides):
+        evaluate(eval_cfg(tmp_path / name, micro_world, *args, *overrides))
+        return repeated_outputs(tmp_path / name)
+
+    first = run("first", "evaluation.batch_size=8")
+    trajectories = list(first[0].values())
+    assert len(trajectories) == 3 and all(t.count(b"\n") > 20 for t in trajectories)  # 3 episodes, several plans
+    assert run("again", "evaluation.batch_size=8") == first
+    assert run("single", "evaluation.batch_size=1", "evaluation.workers=2") == first
+    run("resumed", "evaluation.max_episodes=1")  # interrupted after one episode
+    assert run("resumed", "evaluation.batch_size=8") == first
+
+
+def test_rollout_callback_repeats_its_episodes_exactly(micro_world, tmp_path):
+    callback = RolloutEvaluation(str(micro_world), str(tmp_path), max_episodes=2, num_samples=2,
+                                 protocol={"max_replans": 3}, pose={"name": "noisy", "noise_std": 0.2}, plots=0)
+    policy = random_policy("loc_gt", micro_world)
+    _, first = callback._rollouts(policy, 0)
+    _, second = callback._rollouts(policy, 1)  # the same weights at another epoch
+    assert repeated_outputs(first)[0] == repeated_outputs(second)[0]
 
 
 def test_missing_checkpoint_is_named(micro_world, tmp_path):

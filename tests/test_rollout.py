@@ -276,7 +276,7 @@ def test_flodiff_trajectories_do_not_depend_on_the_batch(furnished_scene):
     """The same episodes, batched differently or a part of them alone (a resumed run), give bitwise the same
     trajectories; random turns, pose noise and diffusion noise are all drawn per episode."""
     scenes, episodes = furnished_scene
-    protocol = RolloutProtocol(**{**OFFICIAL, "max_replans": 6})
+    protocol = RolloutProtocol(turn_direction="random", max_replans=6)  # contact checks, random turns
     policy = tiny_policy("loc")
 
     def run(episodes, batch_size, seed=0):
