@@ -109,8 +109,8 @@ class LocAStarAgent:
 
 class FloDiffAgent:
     """A FloDiff policy as an agent: builds the training batch contract from the observations and calls
-    ``policy.predict_action_chunk(batch, num_samples=..., frame="robot")`` ((B, H_p, 2) robot-frame metres)
-    and places the chunk at the observation's pose estimate.
+    ``policy.predict_action_chunk(batch, num_samples=..., generator=[one per row], frame="robot")`` ((B, H_p, 2)
+    robot-frame metres) and places the chunk at the observation's pose estimate.
 
     Per episode it keeps the last ``context_size + 1`` prepared frames (oldest first; at the start of an
     episode the oldest is repeated, as the training samples do); floor plans are prepared once per scene.
