@@ -106,3 +106,21 @@ def test_navigation_metrics_states_sum_across_processes():
         whole.update(states, goals[:1], lengths)
     with pytest.raises(ValueError, match="collisions_tau_d"):
         NavigationMetrics(tau_d=(0.25,))
+
+
+def test_intervals_bracket_the_estimates_and_shrink_with_more_episodes():
+    import torch
+
+    from flona.evaluation.metrics import mean_interval, wilson_interval
+
+    ci = wilson_interval(torch.tensor(40.0, dtype=torch.float64), torch.tensor(80.0, dtype=torch.float64))
+    assert ci[0] < 50 < ci[1] and float(ci[1] - ci[0]) == pytest.approx(21.4, abs=0.3)  # 80 episodes: +-10.7
+    wide = wilson_interval(torch.tensor(120.0, dtype=torch.float64), torch.tensor(240.0, dtype=torch.float64))
+    assert float(wide[1] - wide[0]) < float(ci[1] - ci[0]) * 0.6
+    zero = wilson_interval(torch.tensor(0.0, dtype=torch.float64), torch.tensor(10.0, dtype=torch.float64))
+    assert float(zero[0]) == pytest.approx(0.0, abs=1e-9) and 0 < float(zero[1]) < 35
+    values = torch.tensor([0.0, 0.5, 1.0, 0.5], dtype=torch.float64)
+    low, high = mean_interval(values.sum(), (values ** 2).sum(), torch.tensor(4.0, dtype=torch.float64))
+    half = 1.959964 * values.std() / 2  # sample std / sqrt(4)
+    assert float(low) == pytest.approx(100 * (0.5 - half), rel=1e-6)
+    assert float(high) == pytest.approx(100 * (0.5 + half), rel=1e-6)

@@ -37,16 +37,23 @@ def gather(dirs: list[Path], tau_d: str = "0.3", tau_c: str = "50") -> list[dict
             rows.append({"run": str(path.parent), "method": m["method"], "settings": _overrides(path.parent),
                          "grid": {c: (m["sr"][tau_d][c], m["spl"][tau_d][c]) for c in m["sr"][tau_d]},
                          "episodes": m["episodes"], "sr": m["sr"][tau_d][tau_c], "spl": m["spl"][tau_d][tau_c],
-                         "collisions": m["mean_collisions"].get(tau_c)})
+                         "collisions": m["mean_collisions"].get(tau_c),
+                         "sr_ci": m.get("sr_ci", {}).get(tau_d, {}).get(tau_c),
+                         "spl_ci": m.get("spl_ci", {}).get(tau_d, {}).get(tau_c)})
     return rows
 
 
+def _with_interval(value: float, ci: list[float] | None) -> str:
+    return f"{value:.1f}" if ci is None else f"{value:.1f} [{ci[0]:.1f}, {ci[1]:.1f}]"
+
+
 def table(rows: list[dict], tau_d: str, tau_c: str) -> str:
-    lines = [f"| method | settings | episodes | SR % | SPL % | collisions |", "|---|---|---|---|---|---|"]
+    lines = [f"| method | settings | episodes | SR % [95 % CI] | SPL % [95 % CI] | collisions |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
         coll = "-" if r["collisions"] is None else f"{r['collisions']:.2f}"
-        lines.append(f"| {r['method']} | {r['settings'] or '-'} | {r['episodes']} | {r['sr']:.1f} | "
-                     f"{r['spl']:.1f} | {coll} |")
+        lines.append(f"| {r['method']} | {r['settings'] or '-'} | {r['episodes']} | "
+                     f"{_with_interval(r['sr'], r['sr_ci'])} | {_with_interval(r['spl'], r['spl_ci'])} | {coll} |")
     return f"SR and SPL at tau_d = {tau_d} m, tau_c = {tau_c}; collisions: mean of successful episodes\n\n" + \
         "\n".join(lines) + "\n"
 

@@ -14,6 +14,9 @@ SPL = S * l / max(l, p); SoftSPL = max(0, 1 - d_stop / d_0) * l / max(l, p) with
 distance of a state (as habitat-lab's SoftSPL, with Euclidean instead of geodesic distances); both
 are S, resp. the progress, when l = p = 0 (the start is the goal). Mean collisions: of the successful
 episodes at tau_d = 0.3, counted up to their success state.
+
+Intervals (95 %): Wilson's score interval for SR (a proportion), the normal interval of the mean for SPL
+(per-episode values in [0, 1]), both clipped to [0, 100] percent.
 """
 
 from __future__ import annotations
@@ -29,6 +32,24 @@ from torchmetrics import Metric
 TAU_D = (0.25, 0.30, 0.35)  # metres
 TAU_C = (1, 10, 30, 50, math.inf)  # collisions
 COLLISIONS_TAU_D = 0.30  # the goal radius of the mean-collisions table (the paper's Table 2)
+Z95 = 1.959964  # two-sided 95 % normal quantile
+
+
+def wilson_interval(successes: torch.Tensor, n: torch.Tensor, z: float = Z95) -> torch.Tensor:
+    """(..., 2) [low, high] percent: Wilson's score interval of ``successes`` out of ``n`` (n >= 1)."""
+    n = n.clamp(min=1)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * torch.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return 100 * torch.stack([(centre - half).clamp(min=0), (centre + half).clamp(max=1)], -1)
+
+
+def mean_interval(total: torch.Tensor, squares: torch.Tensor, n: torch.Tensor, z: float = Z95) -> torch.Tensor:
+    """(..., 2) [low, high] percent: normal interval of the mean of n values in [0, 1] from their sums."""
+    mean = total / n.clamp(min=1)
+    var = ((squares - n * mean * mean) / (n - 1).clamp(min=1)).clamp(min=0)
+    half = z * torch.sqrt(var / n.clamp(min=1))
+    return 100 * torch.stack([(mean - half).clamp(min=0), (mean + half).clamp(max=1)], -1)
 
 
 @dataclass
@@ -104,7 +125,7 @@ class NavigationMetrics(Metric):
         self.collisions_row = matches[0]
         shape = (len(self.tau_d), len(self.tau_c))
         self.add_state("episodes", torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
-        for name in ("successes", "spl_sum", "soft_spl_sum", "success_collisions"):
+        for name in ("successes", "spl_sum", "spl_sq_sum", "soft_spl_sum", "success_collisions"):
             self.add_state(name, torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum")
 
     def update(self, states: Sequence, goals, shortest_path_lengths) -> None:
@@ -114,24 +135,28 @@ class NavigationMetrics(Metric):
         if goals.shape != (len(states), 2) or lengths.shape != (len(states),):
             raise ValueError(f"{len(states)} logs need (B, 2) goals and (B,) shortest path lengths, "
                              f"got {goals.shape} and {lengths.shape}")
-        sums = np.zeros((4, len(self.tau_d), len(self.tau_c)))
+        sums = np.zeros((5, len(self.tau_d), len(self.tau_c)))
         for log, goal, l in zip(states, goals, lengths):
             o = episode_outcomes(log, goal, l, self.tau_d, self.tau_c)
-            sums += np.stack([o.success, o.spl, o.soft_spl, o.success * o.collisions])
+            sums += np.stack([o.success, o.spl, o.spl * o.spl, o.soft_spl, o.success * o.collisions])
         t = torch.as_tensor(sums, dtype=torch.float64, device=self.successes.device)
         self.episodes += len(states)
         self.successes += t[0]
         self.spl_sum += t[1]
-        self.soft_spl_sum += t[2]
-        self.success_collisions += t[3]
+        self.spl_sq_sum += t[2]
+        self.soft_spl_sum += t[3]
+        self.success_collisions += t[4]
 
     def compute(self) -> dict[str, torch.Tensor]:
-        """``sr``, ``spl``, ``soft_spl``: (n_d, n_c) percent; ``mean_collisions``: (n_c,) at collisions_tau_d
-        (NaN where no episode succeeded); ``episodes``: the count."""
+        """``sr``, ``spl``, ``soft_spl``: (n_d, n_c) percent; ``sr_ci``, ``spl_ci``: (n_d, n_c, 2) 95 % intervals
+        in percent; ``mean_collisions``: (n_c,) at collisions_tau_d (NaN where no episode succeeded);
+        ``episodes``: the count."""
         n = self.episodes.clamp(min=1)
         row = self.collisions_row
         wins = self.successes[row]
         mean = torch.where(wins > 0, self.success_collisions[row] / wins.clamp(min=1),
                            torch.full_like(wins, float("nan")))
         return {"episodes": self.episodes, "sr": 100 * self.successes / n, "spl": 100 * self.spl_sum / n,
-                "soft_spl": 100 * self.soft_spl_sum / n, "mean_collisions": mean}
+                "soft_spl": 100 * self.soft_spl_sum / n, "mean_collisions": mean,
+                "sr_ci": wilson_interval(self.successes, self.episodes),
+                "spl_ci": mean_interval(self.spl_sum, self.spl_sq_sum, self.episodes)}

@@ -104,6 +104,8 @@ def compute_metrics(run_dir: str | Path, method: str = "", tau_d: Sequence[float
     values = {k: v.double().cpu().numpy() for k, v in metric.compute().items()}
     grid = {name: {_key(d): {_key(c): float(values[name][i, j]) for j, c in enumerate(metric.tau_c)}
                    for i, d in enumerate(metric.tau_d)} for name in ("sr", "spl", "soft_spl")}
+    grid.update({name: {_key(d): {_key(c): [float(v) for v in values[name][i, j]] for j, c in enumerate(metric.tau_c)}
+                        for i, d in enumerate(metric.tau_d)} for name in ("sr_ci", "spl_ci")})
     mean = {_key(c): (None if np.isnan(v) else float(v)) for c, v in zip(metric.tau_c, values["mean_collisions"])}
     return {"method": method, "episodes": int(values["episodes"]), "tau_d": list(metric.tau_d),
             "tau_c": [_key(c) if math.isinf(c) else int(c) if float(c).is_integer() else c for c in metric.tau_c],
@@ -111,7 +113,8 @@ def compute_metrics(run_dir: str | Path, method: str = "", tau_d: Sequence[float
 
 
 def markdown_table(metrics: dict) -> str:
-    """The paper's table shape: rows tau_c, columns SR and SPL (%) at each tau_d; then mean collisions."""
+    """The paper's table shape: rows tau_c, columns SR and SPL (%) at each tau_d; then the 95 % intervals at
+    tau_d = 0.3 and mean collisions."""
     ds = list(metrics["sr"])
     cs = list(metrics["mean_collisions"])
     head = ["tau_c"] + [f"SR {d}" for d in ds] + [f"SPL {d}" for d in ds]
@@ -120,6 +123,12 @@ def markdown_table(metrics: dict) -> str:
     for c in cs:
         cells = [f"{metrics['sr'][d][c]:.1f}" for d in ds] + [f"{metrics['spl'][d][c]:.2f}" for d in ds]
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    d = _key(COLLISIONS_TAU_D)
+    if "sr_ci" in metrics and d in metrics["sr_ci"]:
+        lines += ["", f"95 % intervals at tau_d = {d} (SR: Wilson; SPL: normal)", "",
+                  "| tau_c | SR | SPL |", "|---|---|---|"]
+        lines += [f"| {c} | [{metrics['sr_ci'][d][c][0]:.1f}, {metrics['sr_ci'][d][c][1]:.1f}] | "
+                  f"[{metrics['spl_ci'][d][c][0]:.1f}, {metrics['spl_ci'][d][c][1]:.1f}] |" for c in cs]
     lines += ["", f"Mean collisions of successful episodes (tau_d = {metrics['mean_collisions_tau_d']:g})", "",
               "| tau_c | " + " | ".join(cs) + " |", "|" + "---|" * (len(cs) + 1),
               "| collisions | " + " | ".join("-" if metrics["mean_collisions"][c] is None
