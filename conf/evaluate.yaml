@@ -24,7 +24,8 @@ evaluation:
   max_episodes: null      # null: every test episode (10 per test scene)
   batch_size: 16          # episodes advanced in lockstep: one batched policy call per round
   workers: 0              # simulation worker processes (0: in this process)
-  num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default)
+  restart_context_after_turn: true   # the policy's frame history starts anew after a recovery turn (as off-path samples)
+  num_samples: 8          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default)
   policy_batch_size: 16   # the policy always runs on exactly this many observations (padded): its float
   #                         arithmetic, and so every trajectory, then does not depend on batch_size, on the
   #                         episodes sharing a round or on a resumption; keep it a multiple of 8 (the CPU

@@ -171,3 +171,25 @@ def test_bad_input_settings_name_the_key(key, value, match):
 def test_bad_sampling_settings_name_the_key(kw, match):
     with pytest.raises(ValueError, match=match):
         SegmentConfig(**kw)
+
+
+def test_agent_context_restarts_after_a_recovery_turn(two_rooms):
+    plan, frame = two_rooms
+
+    class Policy:
+        inputs_cfg = RELATIVE
+
+    images = [np.full((32, 32, 3), v, np.uint8) for v in (10, 60, 110, 160, 210)]
+
+    def obs(new, current, recent, turned=False):
+        return Observation(0, new, "A_0", plan, frame, images[current], [images[i] for i in recent],
+                           np.array([-2.0, -1.0]), 0.0, np.array([2.0, -1.0]), turned=turned)
+
+    for restart in (True, False):
+        agent = FloDiffAgent(Policy(), context_size=3, image_size=32, restart_after_turn=restart)
+        agent.batch([obs(True, 0, [])])
+        agent.batch([obs(False, 3, [1, 2])])
+        frames = agent.batch([obs(False, 4, [], turned=True)])["obs_images"][0]
+        expected = [4, 4, 4, 4] if restart else [1, 2, 3, 4]
+        want = np.stack([agent.inputs.frame(images[i]) for i in expected])
+        np.testing.assert_allclose(frames.numpy(), want, err_msg=f"restart_after_turn={restart}")

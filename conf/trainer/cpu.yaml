@@ -1,7 +1,7 @@
 _target_: lightning.pytorch.Trainer
 accelerator: cpu
 devices: 1
-max_epochs: 15
+max_epochs: 12
 max_steps: -1
 precision: 32-true
 log_every_n_steps: 10

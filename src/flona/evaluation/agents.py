@@ -114,7 +114,8 @@ class FloDiffAgent:
     ((B, H_p, 2) robot-frame metres) and places the chunk at the observation's pose estimate.
 
     Per episode it keeps the last ``context_size + 1`` prepared frames (oldest first; at the start of an
-    episode the oldest is repeated, as the training samples do).
+    episode the oldest is repeated, as the training samples do). With ``restart_after_turn`` the context
+    starts anew after a recovery turn, as the off-path training samples start at their turned pose.
 
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
     and the policy always runs on batches of exactly ``policy_batch_size`` observations (the last one padded
@@ -128,13 +129,15 @@ class FloDiffAgent:
     uses_images = True
 
     def __init__(self, policy, context_size: int = 3, image_size: int = 96, num_samples: int = 30,
-                 device: torch.device | str | None = None, policy_batch_size: int = 16):
+                 device: torch.device | str | None = None, policy_batch_size: int = 16,
+                 restart_after_turn: bool = True):
         if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
                              f"{policy_batch_size}")
         self.policy, self.context_size, self.image_size = policy, context_size, image_size
         self.num_samples, self.policy_batch_size = num_samples, policy_batch_size
+        self.restart_after_turn = restart_after_turn
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
         self._frames: dict[int, deque] = {}
@@ -148,10 +151,11 @@ class FloDiffAgent:
     def _context(self, obs: Observation) -> np.ndarray:
         if obs.image is None:
             raise ValueError(f"FloDiffAgent needs the current frame, observation {obs.key} has none")
-        if obs.new_episode or obs.key not in self._frames:
+        restart = obs.new_episode or obs.key not in self._frames or (obs.turned and self.restart_after_turn)
+        if restart:
             self._frames[obs.key] = deque(maxlen=self.context_size + 1)
         frames = self._frames[obs.key]
-        for image in [*obs.recent_frames, obs.image]:
+        for image in ([] if restart and not obs.new_episode else obs.recent_frames) + [obs.image]:
             frames.append(self.inputs.frame(image))
         kept = list(frames)
         return np.stack([kept[0]] * (self.context_size + 1 - len(kept)) + kept)

@@ -126,6 +126,7 @@ class EpisodeRun:
         self.path_length, self.plans, self.stalled = 0.0, 0, 0
         self.end_reason: str | None = None
         self.passed: list[tuple[float, float, float]] = []  # poses at the waypoints of the last plan
+        self.turned = False  # the last plan ended in a recovery turn
         self._log(0)
         if self.distance < protocol.stop_distance:
             self.end_reason = "reached"
@@ -159,12 +160,13 @@ class EpisodeRun:
         d = plan[: self.protocol.executed_steps] - (ex, ey)
         targets = np.stack([self.x + c * d[:, 0] - s * d[:, 1], self.y + s * d[:, 0] + c * d[:, 1]], -1)
         self.plans += 1
-        self.passed = []
+        self.passed, self.turned = [], False
         walked = self.path_length
         for target in targets:
             blocked_step = self._walk_to(target)
             if blocked_step is not None:
                 self._recover(blocked_step)
+                self.turned = True
             if self.done or blocked_step is not None:
                 break
             self.passed.append(self.pose)

@@ -78,6 +78,7 @@ class Observation:
     goal: np.ndarray  # (2,)
     seed: int = 0  # seeds the agent's random draws for this plan (``episode.plan_seed``: run seed, episode,
     #                plan index), so a plan does not depend on the rest of the batch
+    turned: bool = False  # the last plan ended in a recovery turn (the recent frames look the old way)
 
 
 class SimBackend:
@@ -126,7 +127,7 @@ class SimBackend:
             image = world.render(*run.pose)
             recent = [world.render(*pose) for pose in run.passed[-context:]] if context else []
         return {"slot": slot, "result": None, "pose": run.pose, "plans": run.plans, "image": image,
-                "recent": recent}
+                "recent": recent, "turned": run.turned}
 
     def start(self, slot: int, spec: EpisodeSpec, render: bool, context: int) -> dict:
         rng = np.random.default_rng(episode_seed(self.seed, spec, "turns"))
@@ -302,7 +303,7 @@ def run_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scenes: Ma
                 observations.append(Observation(slots[slot], slot in new, spec.scene, assets.floor_plan,
                                                 assets.frame, view["image"], view["recent"],
                                                 np.array(est[:2]), float(est[2]), np.array(spec.goal),
-                                                plan_seed(seed, spec, view["plans"])))
+                                                plan_seed(seed, spec, view["plans"]), view["turned"]))
             plans = agent.plan(observations)
             if len(plans) != len(observations):
                 raise ValueError(f"the agent returned {len(plans)} plans for {len(observations)} observations")
