@@ -38,6 +38,14 @@ def micro_world(tmp_path_factory):
     return root
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache_dir(tmp_path_factory):
+    """Pre-flight checks remember what passed in a folder of the test session, not the user's cache dir."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FLONA_CACHE_DIR", str(tmp_path_factory.mktemp("flona_cache")))
+        yield
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(0)

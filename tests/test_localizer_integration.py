@@ -9,6 +9,7 @@ from flona.config import compose
 from flona.data.episodes import trajectory_yaws
 from flona.data.reader import FloNaDataset
 from flona.data.transforms import prepare_image
+from flona.errors import CheckpointError
 from flona.evaluation.episode import EpisodeSpec
 from flona.evaluation.pose_sources import make_pose_source
 from flona.localization import F3LocLocalizer, LocalizerDataModule, RayCaster, floorplan_depths
@@ -175,7 +176,7 @@ def test_missing_checkpoint_names_the_config_key(micro_world, tmp_path):
     with pytest.raises(ValueError, match="pose.checkpoint is required"):
         make_pose_source(cfg.pose)
     cfg.pose.checkpoint = str(tmp_path / "missing.ckpt")
-    with pytest.raises(FileNotFoundError, match="pose.checkpoint.*missing.ckpt"):
+    with pytest.raises(CheckpointError, match="pose.checkpoint.*missing.ckpt"):
         make_pose_source(cfg.pose)
 
 

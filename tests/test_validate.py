@@ -44,7 +44,7 @@ def _truncated(w):
 def _missing_frame(w):
     last = sorted(w[3].glob("*.png"))[-1]
     last.unlink()
-    return "traj_0", "frames for a trajectory of"
+    return "traj_0", f"frames missing: {last.name}"
 
 
 def _on_obstacle(w):

@@ -14,3 +14,4 @@ val_samples: 256
 train_split: train
 val_split: test
 seed: ${seed}
+check: true                # pre-flight check of the splits before the run (cached; false skips it)

@@ -20,3 +20,4 @@ table_orientations: 36
 table_max_range: 10.0      # metres
 table_interior_only: false # true: skip cells outside the outer walls (F3Loc keeps every free cell)
 pin_memory: false
+check: true                # pre-flight check of the splits before the run (cached; false skips it)

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
 from omegaconf import DictConfig, OmegaConf
+
+from flona.errors import ConfigError, boundary, config_errors, entry_point
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 HYDRA_VERSION_BASE = "1.3"
@@ -23,17 +27,33 @@ def compose(config_name: str, overrides: list[str] | None = None) -> DictConfig:
         return hydra_compose(config_name=config_name, overrides=overrides or [], return_hydra_config=False)
 
 
+def hydra_main(config_name: str) -> Callable[[Callable[[DictConfig], Any]], Callable[[], Any]]:
+    """``@hydra.main`` with ``conf/<config_name>.yaml`` behind the error boundary (``flona.errors``): bad input in
+    the command line or in the run ends it with ``error: ...`` on stderr and exit status 2."""
+    import hydra
+
+    def wrap(task: Callable[[DictConfig], Any]) -> Callable[[], Any]:
+        @functools.wraps(task)
+        def guarded(cfg: DictConfig) -> Any:
+            with boundary():
+                return task(cfg)
+
+        return entry_point(hydra.main(config_path=CONFIG_DIR, config_name=config_name,
+                                      version_base=HYDRA_VERSION_BASE)(guarded))
+
+    return wrap
+
+
 def to_dataclass(cls: type[T], node: Any, where: str) -> T:
-    """Build dataclass ``cls`` from config ``node``; unknown or missing keys name ``where`` in the error."""
+    """Build dataclass ``cls`` from config ``node``; unknown or missing keys and the values its checks refuse
+    raise a ``ConfigError`` naming ``where``."""
     values = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node or {})
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
     if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; known keys: {sorted(fields)}")
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; known keys: {sorted(fields)}")
     for name, f in fields.items():  # lists from YAML become tuples where the dataclass expects them
         if name in values and isinstance(values[name], list) and "tuple" in str(f.type):
             values[name] = tuple(values[name])
-    try:
+    with config_errors(where, TypeError):
         return cls(**values)
-    except TypeError as exc:
-        raise ValueError(f"{where}: {exc}") from None

@@ -5,27 +5,29 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from flona.config import CONFIG_DIR, HYDRA_VERSION_BASE, to_dataclass
+from flona.checkpoints import read_checkpoint
+from flona.config import hydra_main, to_dataclass
+from flona.data.preflight import preflight
+from flona.errors import ConfigError, config_errors
 from flona.io import atomic_write_json, read_image
 from flona.runs import build_loggers, ensure_world, log_images, resolve_run_dir, silence_library_noise
 
 
 def make_agent(cfg: DictConfig):
-    """The agent of ``cfg.agent``: Loc-A* (no checkpoint) or FloDiff (``ckpt_path`` required)."""
+    """The agent of ``cfg.agent``: Loc-A* (no checkpoint) or FloDiff (``ckpt_path`` required, of the experiment's
+    ``model.variant``)."""
     from flona.evaluation.agents import FloDiffAgent, LocAStarAgent
 
     ev = cfg.evaluation
     if cfg.agent == "loc_astar":
-        return LocAStarAgent(**OmegaConf.to_container(ev.loc_astar), horizon=int(cfg.data.horizon),
-                             spacing=float(cfg.model.get("normalizer", {}).get("spacing", 0.045)))
+        with config_errors("evaluation.loc_astar"):
+            return LocAStarAgent(**OmegaConf.to_container(ev.loc_astar), horizon=int(cfg.data.horizon),
+                                 spacing=float(cfg.model.get("normalizer", {}).get("spacing", 0.045)))
     if cfg.agent != "flodiff":
-        raise ValueError(f"agent must be 'flodiff' or 'loc_astar', got {cfg.agent!r}")
-    if not cfg.ckpt_path or not Path(cfg.ckpt_path).is_file():
-        raise ValueError(f"ckpt_path: a FloDiff checkpoint is needed to evaluate '{cfg.experiment}' "
-                         f"(got {cfg.ckpt_path!r}; train one with python -m flona.train +experiment={cfg.experiment})")
+        raise ConfigError(f"agent must be 'flodiff' or 'loc_astar', got {cfg.agent!r}")
+    read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))
     from flona.policies import FloDiffPolicy
 
     policy = FloDiffPolicy.load_from_checkpoint(cfg.ckpt_path, map_location=ev.device)
@@ -40,8 +42,8 @@ def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):
-            raise ValueError(f"{run_dir} holds episodes of another evaluation ({path}); use a new run dir "
-                             "or evaluation.resume=false to replace them")
+            raise ConfigError(f"{run_dir} holds episodes of another evaluation ({path}); use a new run dir "
+                              "or evaluation.resume=false to replace them")
     atomic_write_json(path, record)
 
 
@@ -50,6 +52,9 @@ def evaluate(cfg: DictConfig) -> dict:
     silence_library_noise()
     run_dir = resolve_run_dir(cfg)
     ds = ensure_world(cfg)
+    if cfg.data.get("check", True):  # what the run reads: the frames only for the localizer
+        localizer = cfg.task == "localizer"
+        preflight(ds.root, [cfg.localization.split if localizer else cfg.evaluation.split], frames=localizer)
     if cfg.task == "localizer":
         from flona.localization.evaluation import evaluate_localizer_from_config
 
@@ -66,7 +71,9 @@ def evaluate(cfg: DictConfig) -> dict:
     _check_resumable(run_dir, cfg)
     protocol = to_dataclass(RolloutProtocol, cfg.rollout, "rollout")
     bench = load_benchmark(ds, ev.split, ev.max_episodes)
-    agent, pose_source = make_agent(cfg), make_pose_source(cfg.pose)
+    agent = make_agent(cfg)
+    with config_errors("pose"):
+        pose_source = make_pose_source(cfg.pose)
     print(f"evaluating {cfg.experiment} on {len(bench.episodes)} episodes of {len(bench.scenes)} {ev.split} scenes")
     metrics = evaluate_episodes(agent, pose_source, bench.episodes, bench.scenes, protocol, run_dir, bench.camera,
                                 method=cfg.experiment, batch_size=int(ev.batch_size), workers=int(ev.workers),
@@ -86,7 +93,7 @@ def evaluate(cfg: DictConfig) -> dict:
     return metrics
 
 
-@hydra.main(config_path=CONFIG_DIR, config_name="evaluate", version_base=HYDRA_VERSION_BASE)
+@hydra_main("evaluate")
 def main(cfg: DictConfig) -> None:
     evaluate(cfg)
 

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import hydra
 from omegaconf import DictConfig
 
-from flona.config import CONFIG_DIR, HYDRA_VERSION_BASE
+from flona.config import hydra_main
 from flona.data.generation import generate_world
 
 
@@ -17,7 +16,7 @@ def generate(cfg: DictConfig) -> dict:
     return summary
 
 
-@hydra.main(config_path=CONFIG_DIR, config_name="generate", version_base=HYDRA_VERSION_BASE)
+@hydra_main("generate")
 def main(cfg: DictConfig) -> None:
     generate(cfg)
 

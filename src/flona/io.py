@@ -11,6 +11,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from flona.errors import DatasetError
+
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -62,12 +64,12 @@ def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
 
 
 def read_image(path: str | os.PathLike, grey: bool = False) -> np.ndarray:
-    """(H, W) uint8 if ``grey`` else (H, W, 3) uint8 RGB; raises naming the file if it cannot be read."""
+    """(H, W) uint8 if ``grey`` else (H, W, 3) uint8 RGB; raises a DatasetError naming the file if it cannot be read."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"image not found: {path}")
+        raise DatasetError(f"image not found: {path}")
     data = np.fromfile(path, dtype=np.uint8)
     image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR) if data.size else None
     if image is None:
-        raise ValueError(f"unreadable image (corrupt or not an image): {path}")
+        raise DatasetError(f"unreadable image (corrupt or not an image): {path}")
     return image if grey else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)

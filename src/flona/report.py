@@ -14,6 +14,7 @@ from pathlib import Path
 
 import yaml
 
+from flona.errors import ConfigError, DatasetError, entry_point
 from flona.io import atomic_write_text
 
 COMMON = ("+experiment=", "ckpt_path=", "data.root=", "hydra.", "evaluation.progress", "pose.checkpoint=")
@@ -31,9 +32,12 @@ def gather(dirs: list[Path], tau_d: str = "0.3", tau_c: str = "50") -> list[dict
     rows = []
     for d in dirs:
         for path in sorted(Path(d).rglob("metrics.json")):
-            m = json.loads(path.read_text())
+            try:
+                m = json.loads(path.read_text())
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise DatasetError(f"unreadable {path} ({exc}): rerun that evaluation or leave it out") from None
             if tau_d not in m.get("sr", {}) or tau_c not in m["sr"][tau_d]:
-                raise ValueError(f"{path}: no SR at tau_d={tau_d}, tau_c={tau_c}")
+                raise ConfigError(f"{path}: no SR at tau_d={tau_d}, tau_c={tau_c} (--tau-d, --tau-c)")
             rows.append({"run": str(path.parent), "method": m["method"], "settings": _overrides(path.parent),
                          "grid": {c: (m["sr"][tau_d][c], m["spl"][tau_d][c]) for c in m["sr"][tau_d]},
                          "episodes": m["episodes"], "sr": m["sr"][tau_d][tau_c], "spl": m["spl"][tau_d][tau_c],
@@ -62,6 +66,7 @@ def grid_table(rows: list[dict], tau_d: str) -> str:
     return f"SR / SPL (%) at tau_d = {tau_d} m for each collision budget tau_c\n\n" + "\n".join(lines) + "\n"
 
 
+@entry_point
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m flona.report", description=__doc__.splitlines()[0])
     parser.add_argument("dirs", nargs="+", type=Path, help="evaluation run dirs or multirun dirs")
@@ -71,10 +76,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     missing = [d for d in args.dirs if not d.is_dir()]
     if missing:
-        parser.error(f"not a directory: {', '.join(map(str, missing))}")
+        raise ConfigError(f"not a directory: {', '.join(map(str, missing))}")
     rows = gather(args.dirs, args.tau_d, args.tau_c)
     if not rows:
-        parser.error(f"no metrics.json under {', '.join(map(str, args.dirs))}")
+        raise ConfigError(f"no metrics.json under {', '.join(map(str, args.dirs))}: give evaluation run dirs "
+                          "(python -m flona.evaluate writes them) or a multirun dir holding them")
     text = table(rows, args.tau_d, args.tau_c) + "\n" + grid_table(rows, args.tau_d)
     if args.out:
         atomic_write_text(args.out, text)

@@ -11,6 +11,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from flona.data.reader import DatasetError, FloNaDataset
+from flona.errors import ConfigError, config_errors
 
 
 def silence_library_noise() -> None:
@@ -31,7 +32,7 @@ def resolve_run_dir(cfg: DictConfig) -> Path:
         from hydra.core.hydra_config import HydraConfig
 
         if not HydraConfig.initialized():
-            raise ValueError("run_dir is not set: pass run_dir=<dir> when not running through the command line")
+            raise ConfigError("run_dir is not set: pass run_dir=<dir> when not running through the command line")
         run_dir = HydraConfig.get().runtime.output_dir
     with open_dict(cfg):
         cfg.run_dir = str(run_dir)
@@ -59,7 +60,8 @@ def build_loggers(cfg: DictConfig) -> list:
         for var in ("WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR", "WANDB_DIR"):
             os.environ.setdefault(var, str(Path(cfg.run_dir) / "wandb"))
         os.environ.setdefault("WANDB_SILENT", "true")
-    loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+    with config_errors("logger"):
+        loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
     params = OmegaConf.to_container(cfg, resolve=True)
     for lg in loggers:
         lg.log_hyperparams(params)
@@ -70,7 +72,8 @@ def build_callbacks(cfg: DictConfig, with_logger: bool = True) -> list:
     """The callbacks named in ``cfg.callbacks`` (the learning-rate monitor only when something logs)."""
     from lightning.pytorch.callbacks import LearningRateMonitor
 
-    callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+    with config_errors("callbacks"):
+        callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
     return [c for c in callbacks if with_logger or not isinstance(c, LearningRateMonitor)]
 
 

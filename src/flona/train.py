@@ -3,31 +3,59 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import hydra
 import lightning as L
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from omegaconf import DictConfig
 
-from flona.config import CONFIG_DIR, HYDRA_VERSION_BASE
+from flona.checkpoints import AtomicCheckpointIO, check_weights_fit, read_checkpoint
+from flona.config import hydra_main
+from flona.errors import ConfigError, config_errors
 from flona.io import atomic_write_json
 from flona.runs import build_callbacks, build_loggers, ensure_world, resolve_run_dir, silence_library_noise
+
+LAST = "last"  # ckpt_path=last: resume from the run dir's checkpoints/last.ckpt if there is one
+
+
+def resume_checkpoint(cfg: DictConfig, run_dir: Path) -> str | None:
+    """The checkpoint ``ckpt_path`` asks to resume from: a file, ``last`` (the run dir's ``checkpoints/last.ckpt``,
+    or None while there is none) or None."""
+    if cfg.ckpt_path is None or str(cfg.ckpt_path) != LAST:
+        return cfg.ckpt_path
+    last = run_dir / "checkpoints" / "last.ckpt"
+    if not last.is_file():
+        print(f"ckpt_path=last: no {last} yet, training starts from the beginning")
+        return None
+    print(f"ckpt_path=last: resuming from {last}")
+    return str(last)
 
 
 def train(cfg: DictConfig) -> dict:
     """Fit ``cfg.model`` on ``cfg.data``; returns the final validation metrics (also in ``train_metrics.json``)."""
     silence_library_noise()
     if cfg.task == "none":
-        raise ValueError(f"experiment '{cfg.experiment}' has nothing to train: evaluate it with "
-                         f"python -m flona.evaluate +experiment={cfg.experiment}")
+        raise ConfigError(f"experiment '{cfg.experiment}' has nothing to train: evaluate it with "
+                          f"python -m flona.evaluate +experiment={cfg.experiment}")
     run_dir = resolve_run_dir(cfg)
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     ensure_world(cfg)
-    datamodule = hydra.utils.instantiate(cfg.data)
-    model = hydra.utils.instantiate(cfg.model)
+    with config_errors("data"):
+        datamodule = hydra.utils.instantiate(cfg.data)  # runs the pre-flight check unless data.check=false
+    with config_errors("model"):
+        model = hydra.utils.instantiate(cfg.model)
+    ckpt_path = resume_checkpoint(cfg, run_dir)
+    if ckpt_path is not None:
+        kind = "flodiff" if cfg.task == "policy" else "localizer"
+        ckpt = read_checkpoint(ckpt_path, kind, "ckpt_path", variant=cfg.model.get("variant"))
+        check_weights_fit(model, ckpt, ckpt_path)
+        del ckpt
     loggers = build_loggers(cfg)
-    trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False,
-                                      callbacks=build_callbacks(cfg, with_logger=bool(loggers)))
-    trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
+    with config_errors("trainer", MisconfigurationException):
+        trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, plugins=[AtomicCheckpointIO()],
+                                          callbacks=build_callbacks(cfg, with_logger=bool(loggers)))
+    trainer.fit(model, datamodule=datamodule, ckpt_path=ckpt_path)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
     if trainer.is_global_zero:
         atomic_write_json(run_dir / "train_metrics.json", metrics)
@@ -37,7 +65,7 @@ def train(cfg: DictConfig) -> dict:
     return metrics
 
 
-@hydra.main(config_path=CONFIG_DIR, config_name="train", version_base=HYDRA_VERSION_BASE)
+@hydra_main("train")
 def main(cfg: DictConfig) -> None:
     train(cfg)
 

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset, get_worker_info
 
+from flona.data.preflight import preflight
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.data.segments import SegmentConfig, SegmentSampler
 
@@ -80,12 +81,19 @@ class FixedSegments(Dataset):
 
 
 class FloNaDataModule(L.LightningDataModule):
+    """Training segments of ``train_split``, a fixed validation set of ``val_split``; with ``check``, both
+    splits pass the pre-flight check (``flona.data.preflight``) when the module is built."""
+
     def __init__(self, root: str, context_size: int = 3, horizon: int = 32, image_size: int = 96,
                  goal_min_offset: int | None = None, goal_max_offset: int | None = None,
                  distance_unit: str = "frames", batch_size: int = 32, num_workers: int = 2,
                  segments_per_episode: int = 8, val_samples: int = 256, train_split: str = "train",
-                 val_split: str = "test", seed: int = 0, pin_memory: bool = False):
+                 val_split: str = "test", seed: int = 0, pin_memory: bool = False, check: bool = True):
         super().__init__()
+        for name, value, least in (("batch_size", batch_size, 1), ("num_workers", num_workers, 0),
+                                   ("segments_per_episode", segments_per_episode, 1), ("val_samples", val_samples, 1)):
+            if not isinstance(value, int) or isinstance(value, bool) or value < least:
+                raise ValueError(f"data.{name} must be an integer >= {least}, got {value!r}")
         self.root = Path(root)
         self.cfg = SegmentConfig(context_size, horizon, image_size, goal_min_offset, goal_max_offset, distance_unit)
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
@@ -93,6 +101,8 @@ class FloNaDataModule(L.LightningDataModule):
         self.train_split, self.val_split, self.seed = train_split, val_split, seed
         self.train_set: SegmentStream | None = None
         self.val_set: FixedSegments | None = None
+        if check:
+            preflight(self.root, (train_split, val_split))
 
     def setup(self, stage: str | None = None) -> None:
         if self.train_set is None:

@@ -20,6 +20,7 @@ from flona.config import to_dataclass
 from flona.data import layout as L
 from flona.data.episodes import EpisodeConfig, planning_grid, sample_episode
 from flona.data.writer import SceneWriter, is_complete, write_floor_shapes
+from flona.errors import ConfigError
 from flona.io import atomic_write_json
 from flona.scenes import SIZE_CLASSES, FurnitureConfig, LayoutConfig, floor_plan, generate_scene, map_frame_for
 from flona.scenes import traversability_map
@@ -58,15 +59,15 @@ class WorldSpec:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ValueError(f"world: unknown key(s) {unknown}; known keys: {sorted(known)}")
+            raise ConfigError(f"world: unknown key(s) {unknown}; known keys: {sorted(known)}")
         for key, section in sections.items():
             values[key] = to_dataclass(section, values.get(key, {}), f"world.{key}")
         for key in ("scenes", "episodes_per_scene"):
             bad = sorted(set(values[key]) - set(SIZE_CLASSES))
             if bad:
-                raise ValueError(f"world.{key}: unknown size class(es) {bad}; expected {list(SIZE_CLASSES)}")
+                raise ConfigError(f"world.{key}: unknown size class(es) {bad}; expected {list(SIZE_CLASSES)}")
         if not 0.0 <= values["test_fraction"] < 1.0:
-            raise ValueError(f"world.test_fraction must lie in [0, 1), got {values['test_fraction']}")
+            raise ConfigError(f"world.test_fraction must lie in [0, 1), got {values['test_fraction']}")
         return cls(**values)
 
 
@@ -86,7 +87,7 @@ def plan_world(world: DictConfig | WorldSpec, seed: int) -> list[SceneTask]:
     sizes = [c for c in SIZE_CLASSES for _ in range(int(spec.scenes.get(c, 0)))]
     n = len(sizes)
     if n == 0:
-        raise ValueError("world.scenes asks for no scenes at all")
+        raise ConfigError("world.scenes asks for no scenes at all")
     n_test = min(n - 1, max(1, round(n * spec.test_fraction))) if spec.test_fraction > 0 and n > 1 else 0
     test = {int((j + 0.5) * n / n_test) for j in range(n_test)}
     seeds = np.random.SeedSequence(seed).generate_state(n)
@@ -136,13 +137,13 @@ def _prepare_root(root: Path, record: dict, overwrite: bool) -> None:
     if root.exists() and any(root.iterdir()):
         if not world_file.is_file():
             if not overwrite:
-                raise ValueError(f"{root} is not empty and holds no {L.WORLD_FILE}: refusing to write a world "
+                raise ConfigError(f"{root} is not empty and holds no {L.WORLD_FILE}: refusing to write a world "
                                  "there (choose another out_dir, or overwrite=true to replace its contents)")
         else:
             if json.loads(world_file.read_text()) == record:
                 return
             if not overwrite:
-                raise ValueError(f"{root} holds a world made with other parameters ({world_file}); choose another "
+                raise ConfigError(f"{root} holds a world made with other parameters ({world_file}); choose another "
                                  "out_dir or pass overwrite=true to replace it")
         shutil.rmtree(root)
     root.mkdir(parents=True, exist_ok=True)

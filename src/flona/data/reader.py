@@ -11,12 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from flona.data import layout as L
+from flona.errors import DatasetError
 from flona.io import read_image
 from flona.map_frame import DEFAULT_RESOLUTION, MapFrame
-
-
-class DatasetError(ValueError):
-    """A dataset file or folder is missing or malformed."""
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
+import struct
 import sys
+from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,10 +16,13 @@ from tqdm import tqdm
 
 from flona.data import layout as L
 from flona.data.reader import DatasetError, FloNaDataset, read_trajectory
+from flona.errors import entry_point
 from flona.io import read_image
 from flona.map_frame import MapFrame
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_END = b"IEND\xaeB`\x82"  # the last chunk's type and CRC: a PNG cut short lacks them
+COLOUR_TYPES = {0: "grey", 2: "RGB", 3: "palette", 4: "grey+alpha", 6: "RGBA"}
 
 
 @dataclass(frozen=True)
@@ -27,17 +34,46 @@ class Problem:
         return f"{self.path}: {self.message}"
 
 
-def _image(path: Path, quick: bool, grey: bool = False) -> tuple[np.ndarray | None, Problem | None]:
-    """Decode ``path`` (or, with ``quick``, only check the PNG signature)."""
+@dataclass(frozen=True)
+class PngHeader:
+    """Size and colour mode of a PNG as its IHDR chunk states them."""
+
+    width: int
+    height: int
+    bit_depth: int
+    colour_type: int
+
+    def __str__(self) -> str:
+        mode = COLOUR_TYPES.get(self.colour_type, f"colour type {self.colour_type}")
+        return f"{self.width}x{self.height} {mode} {self.bit_depth}-bit"
+
+
+def png_header(path: Path) -> PngHeader:
+    """The header of the PNG at ``path``, after checking its signature and that it is not cut short
+    (reads 33 bytes at the start and 8 at the end); ValueError if it is not a whole PNG."""
+    with open(path, "rb") as f:
+        head = f.read(33)
+        f.seek(max(os.fstat(f.fileno()).st_size - 8, 0))
+        tail = f.read(8)
+    if head[:8] != PNG_SIGNATURE or head[12:16] != b"IHDR":
+        raise ValueError("not a PNG file")
+    if tail != PNG_END:
+        raise ValueError("cut short: no IEND chunk at the end")
+    width, height, depth, colour = struct.unpack(">IIBB", head[16:26])
+    return PngHeader(width, height, depth, colour)
+
+
+def _unreadable(path: Path, exc: Exception) -> Problem:
+    reason = str(exc).replace(f": {path}", "")
+    return Problem(path, reason if reason.startswith("unreadable") else f"unreadable image ({reason})")
+
+
+def _map(path: Path) -> tuple[np.ndarray | None, Problem | None]:
+    """The (H, W) uint8 map image at ``path``, decoded, or the problem that stops it."""
     try:
-        if quick:
-            with open(path, "rb") as f:
-                if f.read(8) != PNG_SIGNATURE:
-                    raise ValueError("not a PNG file")
-            return None, None
-        return read_image(path, grey=grey), None
+        return read_image(path, grey=True), None
     except (OSError, ValueError) as exc:
-        return None, Problem(path, f"unreadable image ({exc})")
+        return None, _unreadable(path, exc)
 
 
 def _check_maps(ds: FloNaDataset, name: str) -> tuple[list[Problem], np.ndarray | None, MapFrame | None]:
@@ -47,12 +83,12 @@ def _check_maps(ds: FloNaDataset, name: str) -> tuple[list[Problem], np.ndarray 
         problems.append(Problem(map_path.parent, f"no floor plan {L.MAP_FILE} for scene {name}"))
         plan = None
     else:
-        plan, p = _image(map_path, False, grey=True)
+        plan, p = _map(map_path)
         problems += [p] if p else []
     if not trav_path.is_file():
         problems.append(Problem(trav_path.parent, f"no traversability map {L.TRAV_MAP_FILE} for scene {name}"))
         return problems, None, None
-    trav, p = _image(trav_path, False, grey=True)
+    trav, p = _map(trav_path)
     if p:
         return problems + [p], None, None
     if plan is not None and plan.shape != trav.shape:
@@ -61,24 +97,46 @@ def _check_maps(ds: FloNaDataset, name: str) -> tuple[list[Problem], np.ndarray 
     return problems, trav, MapFrame(trav.shape[0], trav.shape[1], float(meta.get("resolution", 0.01)))
 
 
-def _check_trajectory(ds: FloNaDataset, name: str, k: int, trav, frame, quick: bool) -> list[Problem]:
+def _names(names: list[str]) -> str:
+    return ", ".join(names[:3]) + (" ..." if len(names) > 3 else "")
+
+
+def _check_frames(ds: FloNaDataset, name: str, k: int, poses: int, quick: bool,
+                  headers: list[tuple[Path, PngHeader]]) -> list[Problem]:
+    """Trajectory ``k`` needs one readable frame per pose, named 00000.png on; their headers go to ``headers``."""
+    folder = L.traj_dir(ds.scene(name).dir, k)
+    present = {fp.name: fp for fp in ds.frame_paths(name, k)}
+    expected = [L.frame_name(i) for i in range(poses)]
+    problems = []
+    missing = [n for n in expected if n not in present]
+    if missing:
+        problems.append(Problem(folder, f"{len(missing)} of the trajectory's {poses} frames missing: "
+                                        f"{_names(missing)}"))
+    extra = sorted(set(present) - set(expected))
+    if extra:
+        problems.append(Problem(folder, f"{len(extra)} frame(s) beyond the trajectory's {poses} poses: "
+                                        f"{_names(extra)}"))
+    for n in expected:
+        if n in present:
+            try:
+                header = png_header(present[n])
+                if not quick:
+                    read_image(present[n])
+            except (OSError, ValueError) as exc:
+                problems.append(_unreadable(present[n], exc))
+            else:
+                headers.append((present[n], header))
+    return problems
+
+
+def _check_trajectory(ds: FloNaDataset, name: str, k: int, trav, frame, quick: bool, frames: bool,
+                      headers: list[tuple[Path, PngHeader]]) -> list[Problem]:
     path = ds.trajectory_path(name, k)
     try:
         traj = read_trajectory(path)
     except DatasetError as exc:
         return [Problem(path, str(exc).replace(f" {path}", "", 1))]
-    problems = []
-    frames = ds.frame_paths(name, k)
-    if len(frames) != len(traj):
-        problems.append(Problem(path.parent, f"{len(frames)} frames for a trajectory of {len(traj)} poses"))
-    for i, fp in enumerate(frames):
-        if fp.name != L.frame_name(i):
-            problems.append(Problem(fp, f"frame names are not consecutive: expected {L.frame_name(i)}"))
-            break
-    for fp in frames:
-        _, p = _image(fp, quick)
-        if p:
-            problems.append(p)
+    problems = _check_frames(ds, name, k, len(traj), quick, headers) if frames else []
     if trav is not None:
         inside = frame.contains(traj[:, :2])
         rows, cols = frame.world_to_index(traj[:, :2])
@@ -90,10 +148,28 @@ def _check_trajectory(ds: FloNaDataset, name: str, k: int, trav, frame, quick: b
     return problems
 
 
-def validate_dataset(root: str | Path, quick: bool = False, show_progress: bool = False) -> list[Problem]:
+def _odd_frames(headers: list[tuple[Path, PngHeader]]) -> list[Problem]:
+    """Frames whose size or colour mode differs from most frames', one problem per trajectory."""
+    if not headers:
+        return []
+    usual = Counter(h for _, h in headers).most_common(1)[0][0]
+    odd: dict[tuple[Path, PngHeader], list[Path]] = {}
+    for path, header in headers:
+        if header != usual:
+            odd.setdefault((path.parent, header), []).append(path)
+    return [Problem(paths[0], f"{len(paths)} frame(s) of {folder.name} are {header}, the dataset's frames are "
+                              f"{usual}: {_names([p.name for p in paths])}")
+            for (folder, header), paths in odd.items()]
+
+
+def validate_dataset(root: str | Path, quick: bool = False, show_progress: bool = False,
+                     splits: Sequence[str] | None = None, frames: bool = True,
+                     floor_shapes: bool = True) -> list[Problem]:
     """Every problem found under ``root``; an empty list means the dataset is sound.
 
-    ``quick`` checks images by their PNG signature instead of decoding them.
+    ``quick`` reads the images' PNG headers (signature, size, colour mode, complete file) instead of decoding
+    them (maps are always decoded); ``splits`` limits the check to those splits' scenes and reports a split
+    without episodes; ``frames=False`` skips the frames, ``floor_shapes=False`` ``trav_maps/floor_shapes.npy``.
     """
     root = Path(root)
     try:
@@ -102,14 +178,19 @@ def validate_dataset(root: str | Path, quick: bool = False, show_progress: bool 
         return [Problem(root, str(exc))]
     problems: list[Problem] = []
     shapes_path = L.floor_shapes_path(root)
-    try:
-        shapes = ds.floor_shapes
-    except DatasetError as exc:
-        problems.append(Problem(shapes_path, str(exc)))
-        shapes = None
-    scenes = ds.scenes()
-    if not scenes:
+    shapes = None
+    if floor_shapes:
+        try:
+            shapes = ds.floor_shapes
+        except DatasetError as exc:
+            problems.append(Problem(shapes_path, str(exc)))
+    scenes = [s for split in (splits or L.SPLITS) for s in ds.scenes(split)]
+    if not scenes and splits is None:
         problems.append(Problem(root / ds.scenes_dir, "no scenes in train/ or test/"))
+    for split in splits or ():
+        if not any(ds.trajectory_ids(s.name) for s in ds.scenes(split)):
+            problems.append(Problem(root / ds.scenes_dir / split, f"the {split} split has no episodes"))
+    headers: list[tuple[Path, PngHeader]] = []
     for entry in tqdm(scenes, desc="validating", unit="scene", disable=not show_progress):
         if shapes is not None and entry.name not in shapes:
             problems.append(Problem(shapes_path, f"no entry for scene {entry.name}"))
@@ -120,20 +201,23 @@ def validate_dataset(root: str | Path, quick: bool = False, show_progress: bool 
                                                  f"its maps are {frame.width} px wide"))
         plan = entry.dir / L.FLOOR_PLAN_FILE
         if plan.exists():
-            problems += [p for p in [_image(plan, quick, grey=True)[1]] if p]
+            problems += [p for p in [_map(plan)[1]] if p]
         ids = ds.trajectory_ids(entry.name)
         if not ids:
             problems.append(Problem(entry.dir, "no trajectories (traj_<k>/)"))
         for k in ids:
-            problems += _check_trajectory(ds, entry.name, k, trav, frame, quick)
-    return problems
+            problems += _check_trajectory(ds, entry.name, k, trav, frame, quick, frames, headers)
+    return problems + _odd_frames(headers)
 
 
+@entry_point
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m flona.data.validate", description=__doc__.splitlines()[0])
     parser.add_argument("root", help="dataset root (holds scenes_<N>/ and trav_maps/)")
-    parser.add_argument("--quick", action="store_true", help="check image signatures instead of decoding them")
+    parser.add_argument("--quick", action="store_true", help="read image headers instead of decoding the frames")
     args = parser.parse_args(argv)
+    if not Path(args.root).is_dir():
+        raise DatasetError(f"dataset root not found: {args.root}")
     problems = validate_dataset(args.root, quick=args.quick, show_progress=sys.stderr.isatty())
     for p in problems:
         print(p)

@@ -32,7 +32,8 @@ def load_benchmark(ds: FloNaDataset, split: str = "test", max_episodes: int | No
             raise DatasetError(f"{entry.dir}: no scene.json with the scene geometry; rollouts need a generated "
                                "world (python -m flona.generate)")
         if not pairs:
-            raise DatasetError(f"{entry.dir}: no test_episodes.json with start/goal pairs")
+            raise DatasetError(f"{entry.dir}: no test_episodes.json with start/goal pairs; a generated world has "
+                               "one per test scene (python -m flona.generate)")
         scenes[entry.name] = SceneAssets(Scene.from_dict(meta["scene"]), ds.floor_plan(entry.name),
                                          ds.trav_map(entry.name), ds.map_frame(entry.name))
         cameras.add(tuple(sorted(meta["camera"].items())))

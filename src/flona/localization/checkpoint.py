@@ -8,11 +8,12 @@ as defaults so that frames and tables match the training.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path, PosixPath, WindowsPath
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from flona.checkpoints import read_checkpoint
 from flona.localization.module import F3LocLocalizer
 from flona.localization.table import RayTable, load_or_build_table
 from flona.map_frame import MapFrame
@@ -54,17 +55,9 @@ class TrainedLocalizer:
 def load_localizer(path: str | Path | None, device: str | torch.device = "cpu",
                    key: str = "checkpoint") -> TrainedLocalizer:
     """Load an ``F3LocLocalizer`` Lightning checkpoint onto ``device``. ``key``: the config key that named
-    ``path``, for the error messages. Backbone weights are never downloaded (the checkpoint holds them)."""
-    if path is None or str(path).strip() in ("", "None", "null"):
-        raise ValueError(f"{key} is required: set {key}=<f3loc run dir>/checkpoints/last.ckpt "
-                         f"(train one with python -m flona.train +experiment=f3loc)")
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{key}: localizer checkpoint not found: {path}")
-    with torch.serialization.safe_globals([PosixPath, WindowsPath]):  # data roots given as paths
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)  # tensors and plain data only
-    if "state_dict" not in ckpt or "hyper_parameters" not in ckpt:
-        raise ValueError(f"{key}: {path} is not a Lightning checkpoint (no state_dict / hyper_parameters)")
+    ``path``, for the error messages (a ``CheckpointError`` if it is missing, unreadable or of another
+    kind). Backbone weights are never downloaded (the checkpoint holds them)."""
+    ckpt = read_checkpoint(path, "localizer", key)
     model = F3LocLocalizer(**{**ckpt["hyper_parameters"], "pretrained": False})
     model.load_state_dict(ckpt["state_dict"])
     model.to(device).eval()

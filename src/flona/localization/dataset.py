@@ -15,6 +15,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from flona.data.episodes import trajectory_yaws
+from flona.data.preflight import preflight
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.data.transforms import prepare_image
 from flona.localization.depth import floorplan_depths
@@ -85,19 +86,23 @@ class LocalizerDataModule(L.LightningDataModule):
     """Train frames from ``train_split``, validation frames from ``val_split`` (at most ``max_val_frames``,
     fixed by ``seed``); ``ray_table(name)`` gives the scene's ray table (cached in ``table_cache_dir``
     when set; ``table_interior_only`` skips cells outside the building) for the localizer's validation
-    recall."""
+    recall. With ``check``, both splits pass the pre-flight check (``flona.data.preflight``) when the
+    module is built."""
 
     def __init__(self, root: str | Path, image_size: int = 224, batch_size: int = 32, num_workers: int = 2,
                  columns: int = 40, fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0,
                  train_split: str = "train", val_split: str = "test", frame_stride: int = 1,
                  max_train_frames: int | None = None, max_val_frames: int | None = 512, seed: int = 0,
                  table_cache_dir: str | Path | None = None, table_cell: float = 0.1, table_orientations: int = 36,
-                 table_max_range: float = 10.0, table_interior_only: bool = False, pin_memory: bool = False):
+                 table_max_range: float = 10.0, table_interior_only: bool = False, pin_memory: bool = False,
+                 check: bool = True):
         super().__init__()
         self.save_hyperparameters()
         self.train_set: LocalizerFrames | None = None
         self.val_set: LocalizerFrames | None = None
         self._tables: dict[str, RayTable] = {}
+        if check:
+            preflight(root, (train_split, val_split))
 
     def _frames(self, split: str, max_frames: int | None) -> LocalizerFrames:
         h = self.hparams
