@@ -59,9 +59,8 @@ def read_checkpoint(path: str | Path | None, kind: str, key: str = "ckpt_path", 
         with torch.serialization.safe_globals([PosixPath, WindowsPath]):  # data roots given as paths
             ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several kinds for truncated or foreign files
-        text = str(exc)
-        reason = ("it holds pickled objects, not only tensors and plain data" if "Weights only load failed" in text
-                  else (text.strip().splitlines() or [type(exc).__name__])[0][:200])
+        reason = ("it holds pickled objects, not only tensors and plain data" if "Weights only load failed" in str(exc)
+                  else "cut short or corrupt")
         raise CheckpointError(f"{key}: {path} is not a readable checkpoint ({reason}); expected {wanted}") from None
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "hyper_parameters" not in ckpt:
         raise CheckpointError(f"{key}: {path} is not a Lightning checkpoint (no state_dict / hyper_parameters); "

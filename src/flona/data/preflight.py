@@ -63,7 +63,7 @@ def dataset_signature(ds: FloNaDataset, splits: Sequence[str]) -> tuple[str, int
 
 
 def _record_path(root: Path, splits: Sequence[str], frames: bool) -> Path:
-    what = json.dumps([str(root.resolve()), sorted(splits), frames, CHECK_VERSION])
+    what = json.dumps([str(root.resolve()), splits, frames, CHECK_VERSION])
     return cache_dir() / "preflight" / f"{hashlib.sha1(what.encode()).hexdigest()}.json"
 
 
@@ -82,7 +82,7 @@ def preflight(root: str | Path, splits: Sequence[str], frames: bool = True) -> N
     check found but flona does not need); the dataset is never written to."""
     start = time.perf_counter()
     ds = FloNaDataset(root)
-    root, splits = ds.root, list(dict.fromkeys(splits))
+    root, splits = ds.root, sorted(set(splits))
     signature, files = dataset_signature(ds, splits)
     record = _record_path(root, splits, frames)
     notes = []
