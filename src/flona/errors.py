@@ -1,10 +1,10 @@
 """Bad input and the boundary every command runs behind.
 
 Bad input (a config value, a missing or corrupt file, a checkpoint of the wrong kind, a split without
-episodes) raises a ``FlonaError``. A command wrapped with ``entry_point`` ends such a run with one line
-``error: <message>`` on stderr and exit status 2, as it does for Hydra's own errors in the command line
-(an unknown experiment or key, a malformed override). ``HYDRA_FULL_ERROR=1`` shows their traceback
-instead. Any other exception is a bug and keeps its traceback.
+episodes) raises a ``FlonaError``. A command behind the boundary (``entry_point``; ``flona.config.hydra_main``
+for the Hydra commands) ends such a run with one line ``error: <message>`` on stderr and exit status 2, as
+it does for Hydra's own errors in the command line (an unknown experiment or key, a malformed override).
+``HYDRA_FULL_ERROR=1`` shows their traceback instead. Any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -38,8 +38,10 @@ class CheckpointError(FlonaError, ValueError):
     """A checkpoint that is missing, unreadable, or of another kind than the run needs."""
 
 
-def _mentions(text: str, where: str) -> bool:
-    return re.match(rf"\W*{re.escape(where)}\b", text) is not None
+def _in_section(where: str, exc: BaseException) -> str:
+    """``exc``'s message on one line, prefixed with ``where`` unless it starts with it."""
+    message = _one_line(str(exc))
+    return message if re.match(rf"\W*{re.escape(where)}\b", message) else f"{where}: {message}"
 
 
 @contextmanager
@@ -58,12 +60,10 @@ def config_errors(where: str, *kinds: type[BaseException]) -> Iterator[None]:
             raise cause from None
         wrong_call = isinstance(cause, TypeError) and re.search(r"unexpected keyword|required positional", str(cause))
         if isinstance(cause, (ValueError, ImportError, *kinds)) or wrong_call or cause is None:
-            message = str(cause) if cause is not None else str(exc)
-            raise ConfigError(message if _mentions(message, where) else f"{where}: {message}") from exc
+            raise ConfigError(_in_section(where, cause if cause is not None else exc)) from exc
         raise
     except (ValueError, *kinds) as exc:
-        message = str(exc)
-        raise ConfigError(message if _mentions(message, where) else f"{where}: {message}") from exc
+        raise ConfigError(_in_section(where, exc)) from exc
 
 
 def _one_line(text: str) -> str:
@@ -87,14 +87,15 @@ def _one_line(text: str) -> str:
 def describe(exc: BaseException) -> str | None:
     """The message to end a run with if ``exc`` is bad input, else None (a bug: keep the traceback)."""
     from hydra.errors import CompactHydraException, InstantiationException
+    from omegaconf.errors import InterpolationResolutionError, MissingMandatoryValue
 
     if isinstance(exc, FlonaError):
         return str(exc)
-    if isinstance(exc, InstantiationException):  # a component rejected its config outside config_errors
-        cause = exc.__cause__
-        if isinstance(cause, FlonaError):
-            return str(cause)
-        return None
+    if isinstance(exc, InstantiationException):  # built outside config_errors: only flona's own errors
+        return str(exc.__cause__) if isinstance(exc.__cause__, FlonaError) else None
+    if isinstance(exc, (MissingMandatoryValue, InterpolationResolutionError)):  # a value left out, a bad ${...}
+        first = str(exc).strip().splitlines()[0]
+        return f"{exc.full_key}: {first}" if exc.full_key and exc.full_key not in first else first
     if isinstance(exc, CompactHydraException):  # the command line: unknown experiment or key, bad syntax
         message = _one_line(str(exc))
         cause = exc.__cause__
