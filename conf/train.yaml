@@ -17,7 +17,7 @@ task: policy              # policy | localizer | none (methods with nothing to t
 agent: flodiff            # who drives in rollouts: flodiff | loc_astar
 seed: 0
 run_dir: null             # filled with the Hydra run dir; set it when calling flona.train.train yourself
-ckpt_path: null           # resume from this checkpoint
+ckpt_path: null           # resume from this checkpoint; last: the run dir's checkpoints/last.ckpt once there is one
 monitor: val/ade          # the best checkpoint minimises this
 generate:                 # how the world is built when data.root holds none
   seed: 0
