@@ -101,8 +101,9 @@ def truncated_plan(w: World):
 
 
 def no_trav_map(w: World):
-    w.ds.trav_map_path(w.scene.name).unlink()
-    return w.scene.name, "no traversability map"
+    trav = w.ds.trav_map_path(w.scene.name)
+    trav.unlink()
+    return trav.parent.name, "no traversability map"  # the scene's map folder
 
 
 def no_episodes(w: World):

@@ -4,8 +4,8 @@
 ``frames`` every frame's PNG header: present, whole, of the dataset's size and colour mode) and raises a
 ``DatasetError`` listing the problems. A check that passed is remembered under the user's cache dir
 (``$FLONA_CACHE_DIR``, else ``$XDG_CACHE_HOME/flona``, else ``~/.cache/flona``; never inside the dataset)
-by a signature of the names, sizes and modification times of the files it covers, so an unchanged dataset
-costs one walk over its folders. ``data.check=false`` skips it.
+by a signature of the names, sizes and modification times of the files it covers (the scenes of the splits
+and every map), so an unchanged dataset costs one walk over its folders. ``data.check=false`` skips it.
 """
 
 from __future__ import annotations
@@ -49,17 +49,15 @@ def _walk(folder: str, root: str, out: list[str]) -> None:
 
 
 def dataset_signature(ds: FloNaDataset, splits: Sequence[str]) -> tuple[str, int]:
-    """(SHA-1 hex digest, number of files) over the files of the ``splits`` scenes and of their maps."""
+    """(SHA-1 hex digest, number of files) over the files of the ``splits`` scenes and of ``trav_maps/``."""
     root = str(ds.root)
-    lines = sorted(os.listdir(root)) + [f"floor shapes: {L.floor_shapes_path(ds.root).is_file()}"]
-    files = 0
+    lines = sorted(os.listdir(root))
+    entries = len(lines)
+    _walk(str(ds.root / L.TRAV_MAPS_DIR), root, lines)
     for split in splits:
         for entry in ds.scenes(split):
-            before = len(lines)
             _walk(str(entry.dir), root, lines)
-            _walk(str(L.map_dir(ds.root, entry.name)), root, lines)
-            files += len(lines) - before
-    return hashlib.sha1("\n".join(lines).encode()).hexdigest(), files
+    return hashlib.sha1("\n".join(lines).encode()).hexdigest(), len(lines) - entries
 
 
 def _record_path(root: Path, splits: Sequence[str], frames: bool) -> Path:
