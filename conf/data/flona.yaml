@@ -18,3 +18,4 @@ val_samples: 256
 train_split: train
 val_split: test
 seed: ${seed}
+check: true                # pre-flight check of the splits before the run (cached; false skips it)
