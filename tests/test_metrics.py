@@ -121,6 +121,6 @@ def test_intervals_bracket_the_estimates_and_shrink_with_more_episodes():
     assert float(zero[0]) == pytest.approx(0.0, abs=1e-9) and 0 < float(zero[1]) < 35
     values = torch.tensor([0.0, 0.5, 1.0, 0.5], dtype=torch.float64)
     low, high = mean_interval(values.sum(), (values ** 2).sum(), torch.tensor(4.0, dtype=torch.float64))
-    half = 1.959964 * values.std() / 2  # sample std / sqrt(4)
+    half = float(1.959964 * values.std() / 2)  # sample std / sqrt(4)
     assert float(low) == pytest.approx(100 * (0.5 - half), rel=1e-6)
     assert float(high) == pytest.approx(100 * (0.5 + half), rel=1e-6)
