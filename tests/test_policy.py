@@ -105,7 +105,9 @@ def test_naive_places_the_chunk_at_its_predicted_pose(monkeypatch):
     policy = tiny_policy("naive")
     monkeypatch.setattr(policy, "_sample", lambda net, enc, n, gen: torch.zeros(enc.cond.shape[0], n, H, 2))
     batch = make_batch(2)
-    predicted = policy.net.encode(batch["obs_images"], batch["floor_plan"], batch["goal"] / 0.045, None).pose
+    net = policy.net.eval()
+    predicted = net.encode(net.obs_encoder(batch["obs_images"]), net.encode_floor_plan(batch["floor_plan"], None),
+                           batch["goal"] / 0.045, None).pose
     chunk = policy.predict_action_chunk(batch)
     torch.testing.assert_close(chunk[:, 0], predicted[:, :2] * 0.045)
 
@@ -193,6 +195,76 @@ def test_per_sample_generators_make_each_chunk_independent_of_the_batch(variant)
     assert not torch.allclose(chunk_at(0, seed=8), first, atol=1e-3)
     with pytest.raises(ValueError, match="one per sample"):
         policy.predict_action_chunk(others, generator=[seeded(0)] * 3)
+
+
+CACHED_CASES = [("loc", "absolute", "plan"), ("loc", "relative", "plan"), ("loc_diff", "absolute", "plan"),
+                ("loc_diff", "relative", "plan"), ("naive", "absolute", "plan"), ("loc", "relative", "rgb_and_plan"),
+                ("naive", "absolute", "rgb_and_plan")]
+
+
+@pytest.mark.parametrize("variant, condition, plan_input", CACHED_CASES)
+def test_precomputed_tokens_give_the_chunks_of_the_images(variant, condition, plan_input):
+    """Frames encoded one by one and the floor-plan token encoded apart give the chunks of the image batch."""
+    policy = tiny_policy(variant, floor_plan_input=plan_input, inputs=dict(condition=condition)).train()
+    batch = make_batch(4)
+    if variant == "naive":
+        for key in ("position", "yaw", "heading_point"):
+            batch.pop(key)
+    images = batch["obs_images"]
+    frames = torch.cat([policy.encode_frames(images[:, i]) for i in range(images.shape[1])])  # oldest first
+    tokens = {"obs_tokens": frames.view(images.shape[1], 4, -1).transpose(0, 1)}
+    if policy.plan_token_source == "plan":  # one scene's token for every row
+        tokens["plan_token"] = policy.encode_floor_plan(batch["floor_plan"][:1]).expand(4, -1)
+        batch["floor_plan"] = batch["floor_plan"][:1].expand(4, 3, S, S)
+    elif policy.plan_token_source == "rgb_and_plan":
+        tokens["plan_token"] = policy.encode_floor_plan(batch["floor_plan"], images[:, -1])
+    cached = {**{k: v for k, v in batch.items() if k not in ("obs_images", "floor_plan")}, **tokens}
+    for frame in ("world", "robot"):
+        expected = policy.predict_action_chunk(batch, 3, average=False, frame=frame,
+                                               generator=[seeded(10 + i) for i in range(4)])
+        got = policy.predict_action_chunk(cached, 3, average=False, frame=frame,
+                                          generator=[seeded(10 + i) for i in range(4)])
+        torch.testing.assert_close(got, expected, rtol=0, atol=1e-5)
+    assert policy.training  # the encoders ran in eval mode, the module's mode is kept
+
+
+def test_precomputed_tokens_are_checked():
+    policy = tiny_policy("loc", floor_plan_input="rgb_and_plan")
+    batch = make_batch(2)
+    tokens = policy.encode_frames(batch["obs_images"].flatten(0, 1)).view(2, 4, -1)
+    with pytest.raises(ValueError, match="no 'plan_token'"):
+        policy.predict_action_chunk({**batch, "obs_tokens": tokens})
+    with pytest.raises(ValueError, match="current frame"):
+        policy.encode_floor_plan(batch["floor_plan"])
+    with pytest.raises(ValueError, match=r"obs_tokens.*\(2, 4, 64\)"):
+        policy.predict_action_chunk({**batch, "obs_tokens": tokens[:, :3], "plan_token": tokens[:, 0]})
+    with pytest.raises(ValueError, match=r"frames must have shape \(N, 3, 32, 32\)"):
+        policy.encode_frames(batch["obs_images"])
+    with pytest.raises(ValueError, match="loc_diff"):
+        tiny_policy("loc_diff").encode_floor_plan(batch["floor_plan"])
+
+
+def test_the_sampler_is_set_at_inference_time():
+    torch.manual_seed(0)
+    policy = tiny_policy("loc")
+    batch = make_batch(2)
+    ddpm = policy.predict_action_chunk(batch, 2, generator=seeded())
+    policy.set_sampler("ddim", 3)
+    assert len(policy.sample_scheduler.timesteps) == 3 and policy.diffusion_cfg.num_inference_steps == 3
+    ddim = policy.predict_action_chunk(batch, 2, generator=seeded())
+    assert not torch.allclose(ddim, ddpm, atol=1e-3)
+    torch.manual_seed(0)  # the same weights, built with that sampler
+    built = tiny_policy("loc", diffusion={"inference": "ddim", "num_inference_steps": 3})
+    assert torch.equal(ddim, built.predict_action_chunk(batch, 2, generator=seeded()))
+    policy.set_sampler("ddpm")  # the steps are kept
+    assert len(policy.sample_scheduler.timesteps) == 3
+    keys = ("evaluation.sampler", "evaluation.diffusion_steps")
+    with pytest.raises(ValueError, match="evaluation.diffusion_steps must be an integer from 1 to .* \\(10\\)"):
+        policy.set_sampler(None, 11, keys)
+    with pytest.raises(ValueError, match="evaluation.sampler must be one of"):
+        policy.set_sampler("euler", None, keys)
+    with pytest.raises(ValueError, match="model.diffusion.num_inference_steps"):
+        tiny_policy("loc", diffusion={"num_inference_steps": 0})
 
 
 def test_tiny_model_overfits_a_few_samples():

@@ -6,6 +6,11 @@ Batch contract (B = batch, C = context_size, S = image_size, H = horizon, R = ro
   position (B, 2) world metres; yaw (B,) rad; heading_point (B, 2) world metres; goal (B, 2) world metres;
   goal_vector (B, 3) and route (B, R, 2) robot-frame, scaled to about 1 (``inputs.condition=relative``);
   waypoints (B, H, 2) robot-frame metres (training / validation); distance (B,) label units (frames).
+Inference (``predict_action_chunk``) also takes the images' encodings instead of the images, so that a
+closed loop encodes each frame once while it stays in the context window and the floor plan once per scene:
+  obs_tokens (B, C+1, d_model) from ``encode_frames`` (in place of obs_images);
+  plan_token (B, d_model) from ``encode_floor_plan`` (in place of floor_plan; needed with obs_tokens when
+  the token depends on the current frame, ``floor_plan_input=rgb_and_plan``).
 Conditioning (``inputs.condition``): ``absolute`` (the paper) puts [position, goal, heading point] in
 ``pose_scale`` units into c_t; ``relative`` puts the goal in the robot frame and the floor-plan route ahead.
 Variants: ``naive`` predicts its pose with f_p and conditions on that prediction (absolute only); ``loc``
@@ -18,6 +23,7 @@ add its pose error, reported separately as val/pose_error).
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import math
@@ -83,13 +89,29 @@ class NormalizerConfig:
     fit_margin: float = 0.1      # share of the fitted range added on both sides
 
 
+SAMPLERS = ("ddpm", "ddim")
+
+
+def check_sampler(inference: str, steps: int, train_steps: int,
+                  keys: tuple[str, str] = ("model.diffusion.inference", "model.diffusion.num_inference_steps")):
+    """Raise a ValueError naming ``keys`` unless ``inference`` is a sampler and 1 <= ``steps`` <= ``train_steps``."""
+    if inference not in SAMPLERS:
+        raise ValueError(f"{keys[0]} must be one of {SAMPLERS}, got {inference!r}")
+    if not isinstance(steps, int) or not 1 <= steps <= train_steps:
+        raise ValueError(f"{keys[1]} must be an integer from 1 to model.diffusion.num_train_timesteps "
+                         f"({train_steps}), got {steps!r}")
+
+
 @dataclass
 class DiffusionConfig:
     num_train_timesteps: int = 10
     beta_schedule: str = "squaredcos_cap_v2"
     clip_sample: bool = True
     inference: str = "ddpm"      # ddpm | ddim
-    num_inference_steps: int = 10
+    num_inference_steps: int = 10  # denoising steps at inference, 1..num_train_timesteps
+
+    def __post_init__(self):
+        check_sampler(self.inference, self.num_inference_steps, self.num_train_timesteps)
 
 
 @dataclass
@@ -151,23 +173,32 @@ class FloDiffNet(nn.Module):
         self.pose_head = MLPHead(d_model, 4, heads.pose_hidden) if variant == "naive" else None
         self.detach_pose = heads.detach_pose
 
-    def encode(self, obs_images: torch.Tensor, floor_plan: torch.Tensor | None, goal: torch.Tensor | None,
+    def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        """psi on single frames: (N, 3, S, S) normalised frames -> (N, d_model) tokens (each frame alone)."""
+        return self.obs_encoder.encoder(frames)
+
+    def encode_floor_plan(self, floor_plan: torch.Tensor, current_frame: torch.Tensor | None) -> torch.Tensor:
+        """phi: (B, 3, S, S) floor plan [+ (B, 3, S, S) current frame with rgb_and_plan] -> (B, d_model)."""
+        if self.plan_encoder is None:
+            raise ValueError("the loc_diff variant masks the floor plan: it has no floor-plan encoder")
+        return self.plan_encoder(floor_plan, current_frame)
+
+    def encode(self, obs_tokens: torch.Tensor, plan_token: torch.Tensor | None, goal: torch.Tensor | None,
                pose: torch.Tensor | None, features: torch.Tensor | None = None) -> Encoded:
-        """Tokens -> context -> c_t. Absolute: ``goal`` (B, 2) and ``pose`` (B, 4) [position, heading point]
-        in pose_scale units, ``pose`` None means predict it (naive). Relative: ``features`` (B, F), the
-        robot-frame goal and route. ``floor_plan`` None means mask it."""
-        tokens = self.obs_encoder(obs_images)
-        b = tokens.shape[0]
-        mask = torch.zeros(b, tokens.shape[1] + 1, dtype=torch.bool, device=tokens.device)
-        if floor_plan is None:
-            plan_token = tokens.new_zeros(b, 1, tokens.shape[2])
+        """Tokens -> context -> c_t. ``obs_tokens`` (B, C+1, d_model) per frame (``encode_frames``), oldest
+        first; ``plan_token`` (B, d_model) (``encode_floor_plan``), None means mask it. Absolute: ``goal``
+        (B, 2) and ``pose`` (B, 4) [position, heading point] in pose_scale units, ``pose`` None means
+        predict it (naive). Relative: ``features`` (B, F), the robot-frame goal and route."""
+        b = obs_tokens.shape[0]
+        mask = None
+        if plan_token is None:
+            plan_token = obs_tokens.new_zeros(b, obs_tokens.shape[2])
+            mask = torch.zeros(b, obs_tokens.shape[1] + 1, dtype=torch.bool, device=obs_tokens.device)
             mask[:, -1] = True
-        else:
-            plan_token = self.plan_encoder(floor_plan, obs_images[:, -1])[:, None]
-        context = self.fusion(torch.cat([tokens, plan_token], dim=1), mask if floor_plan is None else None)
-        predicted = None
+        context = self.fusion(torch.cat([obs_tokens, plan_token[:, None]], dim=1), mask)
         if self.features is not None:
             return Encoded(context, self.condition(torch.cat([context, self.features(features)], dim=1)), None)
+        predicted = None
         if pose is None:
             predicted = self.pose_head(context)
             pose = predicted.detach() if self.detach_pose else predicted
@@ -245,9 +276,6 @@ class FloDiffPolicy(L.LightningModule):
         self.optimizer_cfg: OptimizerConfig = cfg["optimizer"]
         self.lr_scheduler_cfg: LRSchedulerConfig = cfg["lr_scheduler"]
         self.ema_cfg: EMAConfig = cfg["ema"]
-        if self.diffusion_cfg.inference not in ("ddpm", "ddim"):
-            raise ValueError(f"model.diffusion.inference must be 'ddpm' or 'ddim', "
-                             f"got {self.diffusion_cfg.inference!r}")
         if self.lr_scheduler_cfg.name not in ("constant", "cosine"):
             raise ValueError(f"model.lr_scheduler.name must be 'constant' or 'cosine', "
                              f"got {self.lr_scheduler_cfg.name!r}")
@@ -261,10 +289,28 @@ class FloDiffPolicy(L.LightningModule):
         n = self.normalizer_cfg
         self.normalizer = ActionNormalizer(n.spacing, n.low, n.high)
         d = self.diffusion_cfg
-        sched = dict(num_train_timesteps=d.num_train_timesteps, beta_schedule=d.beta_schedule,
-                     prediction_type="epsilon", clip_sample=d.clip_sample)
-        self.noise_scheduler = DDPMScheduler(**sched)
-        self.sample_scheduler = (DDPMScheduler if d.inference == "ddpm" else DDIMScheduler)(**sched)
+        self.noise_scheduler = DDPMScheduler(**self._scheduler_kwargs)
+        self.set_sampler(d.inference, d.num_inference_steps)
+
+    @property
+    def _scheduler_kwargs(self) -> dict:
+        d = self.diffusion_cfg
+        return dict(num_train_timesteps=d.num_train_timesteps, beta_schedule=d.beta_schedule,
+                    prediction_type="epsilon", clip_sample=d.clip_sample)
+
+    def set_sampler(self, inference: str | None = None, num_inference_steps: int | None = None,
+                    keys: tuple[str, str] = ("model.diffusion.inference", "model.diffusion.num_inference_steps")):
+        """Sample with ``inference`` (ddpm | ddim) in ``num_inference_steps`` steps from now on (None: keep the
+        current one); the weights are the same, only the reverse process changes. ``keys`` name the
+        settings in errors. The scheduler's timesteps are computed here, once."""
+        d = self.diffusion_cfg
+        inference = d.inference if inference is None else inference
+        steps = d.num_inference_steps if num_inference_steps is None else num_inference_steps
+        check_sampler(inference, steps, d.num_train_timesteps, keys)
+        self.diffusion_cfg = dataclasses.replace(d, inference=inference, num_inference_steps=steps)
+        scheduler = (DDPMScheduler if inference == "ddpm" else DDIMScheduler)(**self._scheduler_kwargs)
+        scheduler.set_timesteps(steps)
+        self.sample_scheduler = scheduler
 
     # ---------------------------------------------------------------- inputs
 
@@ -273,9 +319,10 @@ class FloDiffPolicy(L.LightningModule):
         for key in keys:
             if key not in batch:
                 raise ValueError(f"batch lacks {key!r} (has {sorted(batch)})")
-        b = batch["obs_images"].shape[0]
-        s, t, h = self.image_size, self.context_size + 1, self.horizon
-        shapes = {"obs_images": (b, t, 3, s, s), "floor_plan": (b, 3, s, s), "position": (b, 2), "yaw": (b,),
+        b = batch[keys[0]].shape[0]
+        s, t, h, d = self.image_size, self.context_size + 1, self.horizon, self.hparams.d_model
+        shapes = {"obs_images": (b, t, 3, s, s), "floor_plan": (b, 3, s, s), "obs_tokens": (b, t, d),
+                  "plan_token": (b, d), "position": (b, 2), "yaw": (b,),
                   "heading_point": (b, 2), "goal": (b, 2), "waypoints": (b, h, 2), "distance": (b,),
                   "goal_vector": (b, 3), "route": (b, self.inputs_cfg.route_points, 2)}
         for key in keys:
@@ -296,10 +343,25 @@ class FloDiffPolicy(L.LightningModule):
             return 0
         return 3 + (2 * c.route_points if c.uses_route and self.variant != "loc_diff" else 0)
 
-    def _input_keys(self, training: bool) -> list[str]:
-        keys = ["obs_images", "goal"]
-        if self.variant != "loc_diff":
-            keys.append("floor_plan")
+    @property
+    def plan_token_source(self) -> str | None:
+        """What the floor-plan token depends on: None (loc_diff masks it), ``"plan"`` (the floor plan alone:
+        one token per scene) or ``"rgb_and_plan"`` (the floor plan and the current frame)."""
+        return None if self.variant == "loc_diff" else self.hparams.floor_plan_input
+
+    def _input_keys(self, training: bool, batch: dict | None = None) -> list[str]:
+        """The batch keys to read; at inference ``batch``'s precomputed tokens replace the images."""
+        tokens = not training and "obs_tokens" in batch
+        keys = ["obs_tokens" if tokens else "obs_images", "goal"]
+        if self.plan_token_source is not None:
+            if not training and "plan_token" in batch:
+                keys.append("plan_token")
+            elif tokens and self.plan_token_source == "rgb_and_plan":
+                raise ValueError("batch has 'obs_tokens' but no 'plan_token': with model.floor_plan_input="
+                                 "rgb_and_plan the floor-plan token needs the current frame; give "
+                                 "plan_token = encode_floor_plan(floor_plan, current_frame)")
+            else:
+                keys.append("floor_plan")
         if self.variant != "naive" or training:
             keys += ["position", "yaw", "heading_point"]
         if self.relative_features:
@@ -311,14 +373,21 @@ class FloDiffPolicy(L.LightningModule):
         return keys
 
     def _encode(self, net: FloDiffNet, batch: dict) -> Encoded:
-        floor_plan = None if self.variant == "loc_diff" else batch["floor_plan"]
+        """c_t of a prepared batch: images encoded here unless their tokens came with it."""
+        tokens = batch.get("obs_tokens")
+        if tokens is None:
+            tokens = net.obs_encoder(batch["obs_images"])
+        plan_token = batch.get("plan_token")
+        if plan_token is None and self.plan_token_source is not None:
+            current = batch["obs_images"][:, -1] if self.plan_token_source == "rgb_and_plan" else None
+            plan_token = net.encode_floor_plan(batch["floor_plan"], current)
         if self.relative_features:
             parts = [batch["goal_vector"]] + ([batch["route"].flatten(1)] if self.relative_features > 3 else [])
-            return net.encode(batch["obs_images"], floor_plan, None, None, torch.cat(parts, dim=1))
+            return net.encode(tokens, plan_token, None, None, torch.cat(parts, dim=1))
         given_pose = None
         if self.variant != "naive":
             given_pose = torch.cat([batch["position"], batch["heading_point"]], dim=1) / self.pose_scale
-        return net.encode(batch["obs_images"], floor_plan, batch["goal"] / self.pose_scale, given_pose)
+        return net.encode(tokens, plan_token, batch["goal"] / self.pose_scale, given_pose)
 
     def fit_normalizer(self, waypoints: torch.Tensor) -> None:
         """Set the action range from (N, H, 2) robot-frame training waypoints (metres), ``fit_margin`` wider."""
@@ -451,40 +520,71 @@ class FloDiffPolicy(L.LightningModule):
         cond = enc.cond.repeat_interleave(num_samples, dim=0)
         shape = (b * num_samples, self.horizon, 2)
         x = randn_tensor(shape, generator=generator, device=cond.device, dtype=torch.float32).to(cond)
-        scheduler = self.sample_scheduler
-        scheduler.set_timesteps(self.diffusion_cfg.num_inference_steps)
+        scheduler = self.sample_scheduler  # its timesteps were set once (set_sampler)
         for t in scheduler.timesteps:
             eps = net.unet(x, t.to(cond.device), cond)
             x = scheduler.step(eps, t, x, generator=generator).prev_sample
         return self.normalizer.decode(x).view(b, num_samples, self.horizon, 2)
 
-    @torch.no_grad()
+    @contextlib.contextmanager
+    def _inference(self):
+        """The inference net in eval mode (whatever the module's mode, restored after), without autograd."""
+        net = self.inference_net
+        was_training = net.training
+        net.eval()
+        try:
+            with torch.inference_mode():
+                yield net
+        finally:
+            net.train(was_training)
+
+    def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        """(N, 3, S, S) normalised frames -> (N, d_model) observation tokens, each frame encoded alone
+        (stack C+1 of them, oldest first, as ``obs_tokens``). Float bits may differ with N (the kernels'
+        blocking): encode in batches of one fixed N where bitwise repetition matters."""
+        s = self.image_size
+        if frames.ndim != 4 or tuple(frames.shape[1:]) != (3, s, s):
+            raise ValueError(f"frames must have shape (N, 3, {s}, {s}), got {tuple(frames.shape)}")
+        with self._inference() as net:
+            return net.encode_frames(frames.float())
+
+    def encode_floor_plan(self, floor_plan: torch.Tensor, current_frame: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 3, S, S) normalised floor plans [+ (B, 3, S, S) current frames, needed when
+        ``plan_token_source`` is ``"rgb_and_plan"``] -> (B, d_model) ``plan_token``."""
+        s = self.image_size
+        if self.plan_token_source is None:
+            raise ValueError("the loc_diff variant masks the floor plan: it has no floor-plan token")
+        if self.plan_token_source == "rgb_and_plan" and current_frame is None:
+            raise ValueError("model.floor_plan_input=rgb_and_plan: the floor-plan token needs the current frame")
+        for name, x in (("floor_plan", floor_plan), ("current_frame", current_frame)):
+            if x is not None and (x.ndim != 4 or tuple(x.shape[1:]) != (3, s, s)):
+                raise ValueError(f"{name} must have shape (B, 3, {s}, {s}), got {tuple(x.shape)}")
+        with self._inference() as net:
+            current = current_frame.float() if self.plan_token_source == "rgb_and_plan" else None
+            return net.encode_floor_plan(floor_plan.float(), current)
+
     def predict_action_chunk(self, batch: dict, num_samples: int = 1, average: bool = True,
                              generator: torch.Generator | list[torch.Generator] | None = None,
                              frame: str = "world") -> torch.Tensor:
         """Waypoints in metres: (B, H, 2), or (B, num_samples, H, 2) with ``average=False``.
 
+        ``batch``: the contract above, with images or with their tokens (``obs_tokens``, ``plan_token``).
         ``generator``: CPU generator(s) of the diffusion noise, one for the batch or a list of B, one per
         sample (see ``_sample``); None uses the global RNG.
 
         ``frame="world"`` places the chunk at ``position`` and ``yaw`` of the batch (naive: at its own
         predicted pose, the yaw pointing at its predicted heading point); ``frame="robot"`` returns it in
         the robot frame (x ahead), which is what a robot executes whatever pose it believes it has.
-        Runs the networks in eval mode whatever the module's mode.
+        Runs the networks in eval mode whatever the module's mode, in inference mode.
         """
         if num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}")
         if frame not in ("world", "robot"):
             raise ValueError(f"frame must be 'world' or 'robot', got {frame!r}")
-        batch = self._prepare(batch, self._input_keys(training=False))
-        net = self.inference_net
-        was_training = net.training
-        net.eval()
-        try:
+        batch = self._prepare(batch, self._input_keys(training=False, batch=batch))
+        with self._inference() as net:
             enc = self._encode(net, batch)
             chunk = self._sample(net, enc, num_samples, generator)
-        finally:
-            net.train(was_training)
         if frame == "robot":
             return chunk.mean(dim=1) if average else chunk
         if enc.pose is not None:
