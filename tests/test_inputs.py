@@ -1,6 +1,7 @@
 """The policy's input builder: the route cue, the robot-frame goal, and training and rollout inputs built
 by the same code."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -17,6 +18,7 @@ from flona.evaluation.agents import FloDiffAgent
 from flona.evaluation.rollout import Observation
 from flona.map_frame import MapFrame
 from flona.planning.route import RouteGrid, route_ahead
+from test_policy import tiny_policy
 
 RELATIVE = InputConfig(condition="relative", route_points=8, route_spacing=0.25, route_clearance=0.1)
 
@@ -92,15 +94,19 @@ def test_training_and_rollout_inputs_are_equal_for_the_same_state(micro_world):
     t, g = 5, 30
     sample = sampler.sample(scene, k, t, g)
 
-    class Policy:  # the agent only reads the input settings here
-        inputs_cfg = RELATIVE
-
-    agent = FloDiffAgent(Policy(), context_size=3, image_size=32)
+    policy = tiny_policy("loc", inputs=dataclasses.asdict(RELATIVE))
+    agent = FloDiffAgent(policy, context_size=3, image_size=32)
     frames = [ds.frame(scene, k, i) for i in range(t - 3, t + 1)]
     obs = Observation(0, True, scene, ds.floor_plan(scene), ds.map_frame(scene), frames[-1], frames[:-1],
                       traj[t, :2], float(trajectory_yaws(traj[t:t + 1])[0]), traj[g, :2])
     batch = agent.batch([obs])
-    assert set(batch) == set(sample) - {"waypoints", "distance"}
+    assert set(batch) == set(sample) - {"waypoints", "distance", "obs_images", "floor_plan"} | {"obs_tokens",
+                                                                                              "plan_token"}
+    # the images' tokens, as the policy encodes the training sample's images
+    tokens = policy.encode_frames(torch.from_numpy(sample["obs_images"]))
+    plan_token = policy.encode_floor_plan(torch.from_numpy(sample["floor_plan"])[None])
+    torch.testing.assert_close(batch.pop("obs_tokens")[0], tokens, rtol=0, atol=1e-5)
+    torch.testing.assert_close(batch.pop("plan_token"), plan_token, rtol=0, atol=1e-5)
     for key, value in batch.items():
         if key == "heading_point":  # the data's look-at point vs one along the yaw: the same direction
             d1, d2 = sample[key] - sample["position"], value[0].numpy() - sample["position"]

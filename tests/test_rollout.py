@@ -224,6 +224,14 @@ class StraightPolicy(torch.nn.Module):
         self.scale = torch.nn.Parameter(torch.tensor(0.045))
         self.seen = []
 
+    plan_token_source = "plan"
+
+    def encode_frames(self, frames):  # (N, 3, S, S) -> (N, 3) stand-in tokens
+        return frames.mean(dim=(2, 3))
+
+    def encode_floor_plan(self, floor_plan):
+        return floor_plan.mean(dim=(2, 3))
+
     def predict_action_chunk(self, batch, num_samples=1, generator=None, frame="world"):
         self.seen.append((self.training, num_samples, {k: tuple(v.shape) for k, v in batch.items()}))
         steps = self.scale * torch.arange(1, 33, dtype=torch.float32)
@@ -241,14 +249,47 @@ def test_flodiff_agent_builds_the_batch_contract(empty_scene):
     results = run_episodes(agent, GroundTruthPose(), episodes[:2], scenes, protocol, CAMERA, batch_size=2)
     training, num_samples, shapes = policy.seen[0]
     assert not training and num_samples == 4 and policy.training  # eval inside, mode restored
-    assert shapes == {"obs_images": (2, 4, 3, 32, 32), "floor_plan": (2, 3, 32, 32), "position": (2, 2),
+    assert shapes == {"obs_tokens": (2, 4, 3), "plan_token": (2, 3), "position": (2, 2),
                       "yaw": (2,), "heading_point": (2, 2), "goal": (2, 2)}
-    assert not agent._frames  # forgotten at the end of each episode
+    assert not agent._tokens  # forgotten at the end of each episode
     for r in results:  # straight ahead from the start heading, 16 waypoints of 0.045 m per plan
         assert r.end_reason in ("blocked", "replan_limit") and r.path_length > 0.1
         free = r.states[r.states[:, 4] == 0]
         heading = np.arctan2(free[1, 1] - free[0, 1], free[1, 0] - free[0, 0])
         assert heading == pytest.approx(r.spec.start[2], abs=1e-6)
+
+
+@pytest.mark.parametrize("plan_input", ["plan", "rgb_and_plan"])
+def test_flodiff_agent_tokens_follow_the_context_window(empty_scene, plan_input):
+    """Over re-plans with 0, 1 and 3 new past frames (two episodes, one starting late), the agent's cached
+    tokens give the plans of the images of the same context windows, oldest repeated at the start."""
+    scenes, episodes = empty_scene
+    a = scenes["E_0"]
+    policy = tiny_policy("loc", floor_plan_input=plan_input)
+    agent = FloDiffAgent(policy, context_size=3, image_size=32, num_samples=2, policy_batch_size=8)
+    rng = np.random.default_rng(0)
+    history = {0: [], 1: []}  # every frame of the episode so far
+
+    def observe(key, new_episode, recent):
+        images = [rng.integers(0, 256, (32, 32, 3), dtype=np.uint8) for _ in range(recent + 1)]
+        history[key] += images
+        x, y, yaw = episodes[key].start
+        return Observation(key, new_episode, "E_0", a.floor_plan, a.frame, images[-1], images[:-1],
+                           np.array([x, y]), yaw, np.array(episodes[key].goal), seed=100 * key + len(history[key]))
+
+    for round_ in [[(0, True, 0)], [(0, False, 1), (1, True, 0)], [(0, False, 3), (1, False, 1)]]:
+        observations = [observe(*o) for o in round_]
+        plans = agent.plan(observations)
+        for obs, plan in zip(observations, plans):
+            window = [agent.inputs.frame(i) for i in history[obs.key][-4:]]
+            frames = np.stack([window[0]] * (4 - len(window)) + window)
+            inputs = agent.inputs(obs.scene, obs.floor_plan, obs.map_frame, frames, obs.position, obs.yaw, obs.goal)
+            batch = {k: torch.from_numpy(np.asarray(v))[None] for k, v in inputs.items()}
+            expected = policy.predict_action_chunk(batch, num_samples=2, generator=[torch.Generator().manual_seed(
+                obs.seed)])
+            np.testing.assert_allclose(plan, expected[0].double().numpy(), rtol=0, atol=1e-5)
+    assert len(agent._tokens[0]) == 4 and len(agent._tokens[1]) == 3
+    assert len(agent._plan_tokens) == (1 if plan_input == "plan" else 0)
 
 
 def test_the_collision_body_never_shows_in_the_frames(empty_scene):

@@ -101,10 +101,15 @@ class PolicyInputs:
         """The input keys for ``frames`` ((C+1, 3, S, S), prepared with ``frame``) at pose (position, yaw)
         with ``goal`` (metres) on ``plan`` ((H, W) uint8, 0 = wall, in ``frame``). ``heading_point``: the
         data's look-at point where it has one (the paper's condition), else ``look_ahead`` along the yaw."""
+        return {"obs_images": frames, **self.without_frames(scene, plan, frame, position, yaw, goal, heading_point)}
+
+    def without_frames(self, scene: str, plan: np.ndarray, frame: MapFrame, position: np.ndarray, yaw: float,
+                       goal: np.ndarray, heading_point: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Every input key but ``obs_images`` (arguments as ``__call__``)."""
         position, goal = np.asarray(position, np.float64), np.asarray(goal, np.float64)
         if heading_point is None:
             heading_point = position + self.cfg.look_ahead * np.array([math.cos(yaw), math.sin(yaw)])
-        out = {"obs_images": frames, "floor_plan": self.floor_plan(scene, plan),
+        out = {"floor_plan": self.floor_plan(scene, plan),
                "position": position.astype(np.float32), "yaw": np.float32(yaw),
                "heading_point": np.asarray(heading_point, np.float32), "goal": goal.astype(np.float32)}
         if self.cfg.condition == "relative":

@@ -113,16 +113,22 @@ class FloDiffAgent:
     ``policy.predict_action_chunk(batch, num_samples=..., generator=[one per row], frame="robot")``
     ((B, H_p, 2) robot-frame metres) and places the chunk at the observation's pose estimate.
 
-    Per episode it keeps the last ``context_size + 1`` prepared frames (oldest first; at the start of an
-    episode the oldest is repeated, as the training samples do).
+    Work done once: each frame is encoded once (``policy.encode_frames``), when it arrives, and its token
+    kept per episode while it is among the last ``context_size + 1`` (oldest first; at the start of an
+    episode the oldest is repeated, as the training samples do); the floor-plan token is encoded once per
+    scene where it depends on the floor plan alone (``policy.plan_token_source == "plan"``), per plan where
+    it also depends on the current frame (``"rgb_and_plan"``). The batch carries the tokens
+    (``obs_tokens``, ``plan_token``) instead of the images. Tokens come from the policy's weights when
+    they are computed: make a new agent after the weights change.
 
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
-    and the policy always runs on batches of exactly ``policy_batch_size`` observations (the last one padded
-    with copies of the last observation). Batched float arithmetic differs in the last bits between batch
-    shapes (the kernels pick their blocking by shape), and a closed loop turns such bits into different
-    trajectories; with one fixed shape a plan depends only on its own observation and seed, not on how many
-    observations came in the call, which, or in which row. Keep ``policy_batch_size`` a multiple of 8: the
-    CPU kernels treat the last rows of other sizes differently (measured on the tiny test models).
+    and the policy always runs on batches of exactly ``policy_batch_size`` rows: the plans on observations
+    (the last batch padded with copies of the last observation) and the encoders on the new frames (the
+    last batch padded with copies of the last frame). Batched float arithmetic differs in the last bits
+    between batch shapes (the kernels pick their blocking by shape), and a closed loop turns such bits into
+    different trajectories; with one fixed shape a plan depends only on its own observation and seed, not
+    on how many observations came in the call, which, or in which row. Keep ``policy_batch_size`` a multiple
+    of 8: the CPU kernels treat the last rows of other sizes differently (measured on the tiny test models).
     """
 
     uses_images = True
@@ -137,7 +143,8 @@ class FloDiffAgent:
         self.num_samples, self.policy_batch_size = num_samples, policy_batch_size
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
-        self._frames: dict[int, deque] = {}
+        self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames
+        self._plan_tokens: dict[str, torch.Tensor] = {}  # scene -> (d_model,) floor-plan token
 
     def _device(self) -> torch.device:
         if self.device is not None:
@@ -145,22 +152,56 @@ class FloDiffAgent:
         params = next(iter(self.policy.parameters()), None) if hasattr(self.policy, "parameters") else None
         return params.device if params is not None else torch.device("cpu")
 
-    def _context(self, obs: Observation) -> np.ndarray:
-        if obs.image is None:
-            raise ValueError(f"FloDiffAgent needs the current frame, observation {obs.key} has none")
-        if obs.new_episode or obs.key not in self._frames:
-            self._frames[obs.key] = deque(maxlen=self.context_size + 1)
-        frames = self._frames[obs.key]
-        for image in [*obs.recent_frames, obs.image]:
-            frames.append(self.inputs.frame(image))
-        kept = list(frames)
-        return np.stack([kept[0]] * (self.context_size + 1 - len(kept)) + kept)
+    def _batched(self, encode, *arrays: np.ndarray) -> torch.Tensor:
+        """``encode`` over the rows of ``arrays`` ((N, ...) float32 each) in calls of exactly
+        ``policy_batch_size`` rows, the last padded with copies of the last row -> (N, ...) on the device."""
+        n, k, device = len(arrays[0]), self.policy_batch_size, self._device()
+        padded = [torch.from_numpy(np.concatenate([a, np.repeat(a[-1:], -n % k, axis=0)])).to(device) for a in arrays]
+        return torch.cat([encode(*(x[i:i + k] for x in padded)) for i in range(0, len(padded[0]), k)])[:n]
+
+    def _frame_tokens(self, observations: list[Observation]) -> tuple[torch.Tensor, np.ndarray]:
+        """Encodes the observations' new frames and keeps their tokens; returns (n, C+1, d_model) obs_tokens
+        and the (n, 3, S, S) prepared current frames."""
+        frames, owners, current = [], [], []
+        for obs in observations:
+            if obs.image is None:
+                raise ValueError(f"FloDiffAgent needs the current frame, observation {obs.key} has none")
+            if obs.new_episode or obs.key not in self._tokens:
+                self._tokens[obs.key] = deque(maxlen=self.context_size + 1)
+            for image in [*obs.recent_frames, obs.image][-(self.context_size + 1):]:
+                frames.append(self.inputs.frame(image))
+                owners.append(obs.key)
+            current.append(len(frames) - 1)
+        for key, token in zip(owners, self._batched(self.policy.encode_frames, np.stack(frames))):
+            self._tokens[key].append(token)
+        rows = []
+        for obs in observations:
+            kept = list(self._tokens[obs.key])
+            rows.append(torch.stack([kept[0]] * (self.context_size + 1 - len(kept)) + kept))
+        return torch.stack(rows), np.stack([frames[i] for i in current])
+
+    def _scene_plan_token(self, scene: str, floor_plan: np.ndarray) -> torch.Tensor:
+        if scene not in self._plan_tokens:
+            plan = torch.from_numpy(self.inputs.floor_plan(scene, floor_plan))[None].to(self._device())
+            self._plan_tokens[scene] = self.policy.encode_floor_plan(plan)[0]
+        return self._plan_tokens[scene]
 
     def batch(self, observations: list[Observation]) -> dict[str, torch.Tensor]:
-        """The policy's input keys (see ``flona.data.inputs``) on the CPU."""
-        samples = [self.inputs(o.scene, o.floor_plan, o.map_frame, self._context(o), o.position, o.yaw, o.goal)
-                   for o in observations]
-        return {key: torch.from_numpy(np.stack([s[key] for s in samples])) for key in samples[0]}
+        """The policy's inputs for ``observations``: ``obs_tokens`` (n, C+1, d_model) and, unless the policy
+        masks the floor plan, ``plan_token`` (n, d_model) on the policy's device; the other keys of
+        ``flona.data.inputs`` but the images on the CPU. Encodes the new frames (and keeps their tokens)."""
+        obs_tokens, current = self._frame_tokens(observations)
+        rows = [self.inputs.without_frames(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal)
+                for o in observations]
+        out = {key: torch.from_numpy(np.stack([r[key] for r in rows])) for key in rows[0] if key != "floor_plan"}
+        out["obs_tokens"] = obs_tokens
+        source = self.policy.plan_token_source
+        if source == "plan":
+            out["plan_token"] = torch.stack([self._scene_plan_token(o.scene, o.floor_plan) for o in observations])
+        elif source == "rgb_and_plan":
+            plans = np.stack([r["floor_plan"] for r in rows])
+            out["plan_token"] = self._batched(self.policy.encode_floor_plan, plans, current)
+        return out
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:
         from flona.policies.flodiff import rotate
@@ -169,7 +210,6 @@ class FloDiffAgent:
             return []
         device, n, k = self._device(), len(observations), self.policy_batch_size
         pad = -n % k  # rows repeating the last observation, so that every call has k rows
-        inputs = {key: torch.cat([v, v[-1:].expand(pad, *v.shape[1:])]) for key, v in self.batch(observations).items()}
         seeds = [o.seed for o in observations] + [observations[-1].seed] * pad
         was_training = getattr(self.policy, "training", False)
         if hasattr(self.policy, "eval"):
@@ -177,6 +217,8 @@ class FloDiffAgent:
         chunks = []
         try:
             with torch.no_grad():
+                inputs = {key: torch.cat([v, v[-1:].expand(pad, *v.shape[1:])])
+                          for key, v in self.batch(observations).items()}
                 for start in range(0, n + pad, k):
                     batch = {key: v[start:start + k].to(device) for key, v in inputs.items()}
                     generators = [torch.Generator().manual_seed(s) for s in seeds[start:start + k]]
@@ -194,4 +236,4 @@ class FloDiffAgent:
         return list(chunk[:n].detach().to("cpu", torch.float64).numpy())
 
     def forget(self, key: int) -> None:
-        self._frames.pop(key, None)
+        self._tokens.pop(key, None)
