@@ -29,6 +29,9 @@ evaluation:
   #                         arithmetic, and so every trajectory, then does not depend on batch_size, on the
   #                         episodes sharing a round or on a resumption; keep it a multiple of 8 (the CPU
   #                         kernels give the last rows of other sizes different bits)
+  sampler: null           # ddpm | ddim: the reverse diffusion process; null: the checkpoint's (model.diffusion.inference)
+  diffusion_steps: null   # denoising steps per plan, 1..model.diffusion.num_train_timesteps; null: the checkpoint's
+  #                         (model.diffusion.num_inference_steps); e.g. sampler=ddim diffusion_steps=5 halves the U-Net work
   device: cpu             # cuda for the policy on a GPU
   plots: 6                # the first k episodes drawn over their floor plans
   resume: true            # keep episodes already written in run_dir

@@ -83,10 +83,17 @@ def test_loc_astar_evaluates_and_resumes(micro_world, tmp_path):
 
 
 def test_flodiff_checkpoint_evaluates(micro_world, tiny_checkpoint, tmp_path):
-    metrics = evaluate(eval_cfg(tmp_path, micro_world, "+experiment=loc_gt", f"ckpt_path={tiny_checkpoint}",
-                                "evaluation.num_samples=1", "evaluation.max_episodes=2"))
+    args = ["+experiment=loc_gt", f"ckpt_path={tiny_checkpoint}", "evaluation.num_samples=1",
+            "evaluation.max_episodes=2", "evaluation.sampler=ddim"]
+    metrics = evaluate(eval_cfg(tmp_path, micro_world, *args, "evaluation.diffusion_steps=4"))
     _check_outputs(tmp_path, metrics, 2)
     assert report_main([str(tmp_path)]) == 0
+    record = json.loads((tmp_path / "evaluation.json").read_text())
+    assert (record["sampler"], record["diffusion_steps"]) == ("ddim", 4)
+    with pytest.raises(ValueError, match="another evaluation"):  # other sampling: not resumed
+        evaluate(eval_cfg(tmp_path, micro_world, *args, "evaluation.diffusion_steps=5"))
+    with pytest.raises(ValueError, match=r"evaluation.diffusion_steps must be an integer from 1 to .* \(10\)"):
+        evaluate(eval_cfg(tmp_path / "bad", micro_world, *args, "evaluation.diffusion_steps=11"))
 
 
 def repeated_outputs(run_dir):

@@ -29,6 +29,7 @@ def make_agent(cfg: DictConfig):
     from flona.policies import FloDiffPolicy
 
     policy = FloDiffPolicy.load_from_checkpoint(cfg.ckpt_path, map_location=ev.device)
+    policy.set_sampler(ev.sampler, ev.diffusion_steps, keys=("evaluation.sampler", "evaluation.diffusion_steps"))
     return FloDiffAgent(policy, context_size=policy.hparams.context_size, image_size=policy.hparams.image_size,
                         num_samples=int(ev.num_samples), device=ev.device,
                         policy_batch_size=int(ev.policy_batch_size))
@@ -38,7 +39,7 @@ def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
     """Episodes already in ``run_dir`` are reused only when they come from the very same method and settings."""
     record = {"experiment": cfg.experiment, "agent": cfg.agent, "ckpt_path": cfg.ckpt_path,
               "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
-              **{k: cfg.evaluation[k] for k in ("num_samples", "policy_batch_size")}}
+              **{k: cfg.evaluation[k] for k in ("num_samples", "policy_batch_size", "sampler", "diffusion_steps")}}
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):
