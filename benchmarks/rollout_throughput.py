@@ -1,12 +1,19 @@
 """Rollout throughput: episodes per minute one at a time vs batched, and with worker processes.
 
     python benchmarks/rollout_throughput.py [--episodes 24] [--resolution 96] [--protocol paper|official]
+                                            [--agent loc_astar|flodiff] [--max-plans 4]
 
 Loc-A*(GT) on generated scenes (one furnished, one without furniture, so that episodes both reach the
 goal and get stuck). Every configuration runs the very same episodes (they are deterministic), twice:
 without rendering (Loc-A*(GT) needs no frames) and with FloDiff's frames rendered before every plan
 (the current one and 3 context frames). Prints the rate of each configuration and its speed-up over
 one episode at a time in this process; worker processes first take a start-up time, shown apart.
+
+``--agent flodiff`` runs the default Loc-FloDiff instead (randomly initialised; 2 samples, batches of 16, as
+``flona.evaluate``), on 16 episodes cut at ``--max-plans`` plans, in this process and with 2 simulation
+workers, and prints the seconds spent planning (the policy and its input building) and the rest
+(simulation, rendering and, with workers, their messages). The rounds are lockstep: the policy waits
+for the simulation and the simulation for the policy, so workers can only shorten the simulation part.
 """
 
 from __future__ import annotations
@@ -81,11 +88,15 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=48, help="episodes, half in each scene")
     parser.add_argument("--resolution", type=int, default=96, help="camera resolution of the rendered frames")
     parser.add_argument("--protocol", choices=("paper", "official"), default="paper")
+    parser.add_argument("--agent", choices=("loc_astar", "flodiff"), default="loc_astar")
+    parser.add_argument("--max-plans", type=int, default=4, help="--agent flodiff: plans per episode at most")
     args = parser.parse_args()
     scenes = make_scenes()
     episodes = make_episodes(scenes, args.episodes // 2)
     protocol = RolloutProtocol() if args.protocol == "paper" else RolloutProtocol(**OFFICIAL)
     camera = CameraConfig(resolution=args.resolution)
+    if args.agent == "flodiff":
+        return flodiff_split(scenes, episodes[:16], protocol, camera, args.max_plans)
     print(f"{len(episodes)} episodes, {args.protocol} protocol ({protocol.collision_check} collisions), "
           f"camera {args.resolution} px")
     configs = [(1, 0), (4, 0), (8, 0), (16, 0), (8, 1), (8, 2)]
@@ -115,6 +126,43 @@ def main() -> None:
                   f"{states / seconds:>9.0f} {rate / base:>7.2f}x  {ends}")
     for pool, _ in pools.values():
         pool.close()
+
+
+def flodiff_split(scenes, episodes, protocol: RolloutProtocol, camera: CameraConfig, replans: int) -> None:
+    """Seconds in FloDiffAgent.plan vs the rest of the rollout, without and with 2 simulation workers."""
+    import dataclasses
+
+    import torch
+    from hydra.utils import instantiate
+
+    from flona.evaluation.agents import FloDiffAgent
+
+    torch.manual_seed(0)
+    policy = instantiate(compose("train", ["+experiment=loc_gt"]).model)
+    protocol = dataclasses.replace(protocol, max_replans=replans - 1)
+    print(f"\nLoc-FloDiff (random weights, 2 samples, policy batch 16), {len(episodes)} episodes of at most "
+          f"{replans} plans, batch 16")
+    print(f"{'workers':>7} {'seconds':>8} {'planning':>8} {'rest':>6} {'plans/s':>8}")
+    for workers in (0, 2):
+        pool = open_pool(workers, scenes, protocol, camera)[0] if workers else None
+        agent = FloDiffAgent(policy, policy.context_size, policy.image_size, num_samples=2, policy_batch_size=16)
+        planning = 0.0
+
+        def timed_plan(observations, plan=agent.plan):
+            nonlocal planning
+            t = time.perf_counter()
+            plans = plan(observations)
+            planning += time.perf_counter() - t
+            return plans
+
+        agent.plan = timed_plan
+        t = time.perf_counter()
+        results = run_episodes(agent, GroundTruthPose(), episodes, scenes, protocol, camera, batch_size=16, pool=pool)
+        seconds = time.perf_counter() - t
+        plans = sum(r.replans + 1 for r in results)
+        print(f"{workers:>7} {seconds:>8.2f} {planning:>8.2f} {seconds - planning:>6.2f} {plans / seconds:>8.1f}")
+        if pool is not None:
+            pool.close()
 
 
 if __name__ == "__main__":
