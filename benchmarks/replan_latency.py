@@ -1,7 +1,8 @@
 """FloDiff re-planning latency and rate, stage by stage, with and without the encodings kept between re-plans.
 
     python benchmarks/replan_latency.py [--ckpt PATH] [--samples 1 2 8 30] [--batches 1 16] [--ddim 5 3]
-                                        [--repeats 3] [--threads 2] [--compile]
+                                        [--repeats 3] [--threads 2] [--clock wall|cpu] [--compile]
+                                        [--accuracy DATA_ROOT]
 
 The model is the default Loc-FloDiff (``+experiment=loc_gt``, randomly initialised: the cost does not
 depend on the weights) or the checkpoint ``--ckpt``. One re-plan of B observations, timed by stage:
@@ -23,20 +24,28 @@ in three ways of feeding the policy:
 Each stage's time is the fastest of ``--repeats`` runs (the machine may be shared: the fastest is the code's
 own cost) and ``e2e`` the fastest end-to-end re-plan (the encoders on the new frames, then
 ``predict_action_chunk``). ``--ddim k`` adds DDIM with k steps (``evaluation.sampler=ddim
-evaluation.diffusion_steps=k``) next to the model's own sampler. After the table: no_grad vs inference mode,
+evaluation.diffusion_steps=k``) next to the model's own sampler. ``--clock wall`` (default) times
+latency; ``--clock cpu`` times the process's CPU time instead, which a busy machine does not inflate
+(with ``--threads 1`` it is the single-core latency of an idle machine; with more threads it adds
+up the threads). After the table: no_grad vs inference mode,
 channels-last encoders vs not, bfloat16 autocast (for information: other numerics, not used), and with
 ``--compile`` the U-Net under torch.compile (compile time and step time, to see whether it pays back
-within an evaluation).
+within an evaluation). ``--accuracy DATA_ROOT`` (with ``--ckpt``) prints what fewer steps cost offline: the
+ADE / FDE (m) of the chunks (2 samples averaged) against the expert on 128 validation samples of that
+dataset, for each sampler and for DDPM with the same step counts.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import torch
 
 MODES = ("images", "robot", "rollout")
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+clock = CLOCKS["wall"]
 
 
 def fastest(fn, repeats: int) -> float:
@@ -44,9 +53,9 @@ def fastest(fn, repeats: int) -> float:
     fn()
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         fn()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return 1e3 * min(times)
 
 
@@ -133,11 +142,11 @@ def denoise_stages(policy, tokens: dict, samples: int, repeats: int) -> tuple[fl
         x = randn_tensor((b * samples, policy.horizon, 2), generator=generators, dtype=torch.float32)
         unet = sched = 0.0
         for t in scheduler.timesteps:
-            start = time.perf_counter()
+            start = clock()
             eps = net.unet(x, t, cond)
-            middle = time.perf_counter()
+            middle = clock()
             x = scheduler.step(eps, t, x, generator=generators).prev_sample
-            unet, sched = unet + middle - start, sched + time.perf_counter() - middle
+            unet, sched = unet + middle - start, sched + clock() - middle
         best = [min(best[0], unet), min(best[1], sched)]
     return 1e3 * best[0], 1e3 * best[1]
 
@@ -188,14 +197,39 @@ def tricks(policy, repeats: int, compile_unet: bool) -> None:
     if compile_unet:
         compiled = torch.compile(net.unet)
         with torch.inference_mode():
-            start = time.perf_counter()
+            start = time.perf_counter()  # compiling runs in other processes too: wall time
             compiled(x, step, cond)
-            rows.append(("torch.compile(U-Net): compile + first call", 1e3 * (time.perf_counter() - start)))
+            rows.append(("torch.compile(U-Net): compile + first call (wall)", 1e3 * (time.perf_counter() - start)))
             rows.append(("U-Net step, 32 chunks, compiled", fastest(lambda: compiled(x, step, cond), 3 * repeats)))
             rows.append(("U-Net step, 32 chunks, eager", fastest(lambda: net.unet(x, step, cond), 3 * repeats)))
     print("\ninference settings (batch 16, 2 samples; ms, fastest of the repeats):")
     for name, ms in rows:
         print(f"  {name:48} {ms:9.1f}")
+
+
+def accuracy(policy, root: str, samplers: list[tuple[str, int]]) -> None:
+    """ADE / FDE (m, robot frame) of averaged chunks vs the expert on 128 validation samples of ``root``."""
+    from hydra.utils import instantiate
+
+    from flona.config import compose
+
+    cfg = compose("train", ["+experiment=loc_gt", f"data.root={root}", "data.num_workers=0", "data.val_samples=128",
+                            f"data.context_size={policy.context_size}", f"data.image_size={policy.image_size}",
+                            f"data.horizon={policy.horizon}"])
+    data = instantiate(cfg.data, inputs=dataclasses.asdict(policy.inputs_cfg))
+    data.setup("validate")
+    batches = list(data.val_dataloader())
+    print(f"\noffline accuracy ({root}, 128 validation samples, 2 samples averaged per chunk):")
+    for inference, steps in samplers:
+        policy.set_sampler(inference, steps)
+        ade = fde = n = 0.0
+        for i, batch in enumerate(batches):
+            b = batch["goal"].shape[0]
+            generators = [torch.Generator().manual_seed(1000 * i + j) for j in range(b)]
+            chunk = policy.predict_action_chunk(batch, num_samples=2, generator=generators, frame="robot")
+            error = (chunk - batch["waypoints"]).norm(dim=-1)
+            ade, fde, n = ade + error.mean(1).sum().item(), fde + error[:, -1].sum().item(), n + b
+        print(f"  {inference} {steps:>2} steps: ADE {ade / n:.3f}  FDE {fde / n:.3f}")
 
 
 def main() -> None:
@@ -207,8 +241,14 @@ def main() -> None:
     parser.add_argument("--ddim", type=int, nargs="*", default=[5, 3], help="DDIM step counts to add")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2, help="intra-op threads")
+    parser.add_argument("--clock", choices=list(CLOCKS), default="wall", help="wall: latency; cpu: CPU time")
     parser.add_argument("--compile", action="store_true", help="also time the U-Net under torch.compile")
+    parser.add_argument("--accuracy", metavar="DATA_ROOT", help="with --ckpt: validation ADE/FDE per sampler")
     args = parser.parse_args()
+    if args.accuracy and not args.ckpt:
+        parser.error("--accuracy needs --ckpt (a random model has no accuracy to lose)")
+    global clock
+    clock = CLOCKS[args.clock]
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     policy = load_policy(args.ckpt)
@@ -216,7 +256,7 @@ def main() -> None:
     samplers = [own] + [("ddim", k) for k in args.ddim if ("ddim", k) != own]
     print(f"model: {args.ckpt or 'default loc_gt (random weights)'}, {policy.hparams.encoder['name']} at "
           f"{policy.image_size} px, C+1 = {policy.context_size + 1} frames, horizon {policy.horizon}, "
-          f"floor plan token from {policy.plan_token_source}; {torch.get_num_threads()} threads")
+          f"floor plan token from {policy.plan_token_source}; {torch.get_num_threads()} threads, {args.clock} clock")
     header = (f"{'B':>3} {'mode':8} {'samples':>7} {'sampler':8} {'frames':>7} {'plan':>6} {'fusion':>6} "
               f"{'unet':>7} {'sched':>6} {'sum':>7} {'e2e ms':>7} {'Hz':>6} {'vs images':>9}")
     print(header + "\n" + "-" * len(header))
@@ -243,8 +283,8 @@ def main() -> None:
                               f"{ratio:>9}", flush=True)
                         ratios.append((b, mode, samples, inference, steps, e2e))
             policy.set_sampler(*own)
-    print("(ms per re-plan of B observations; e2e: fastest end-to-end re-plan; Hz = 1000 / e2e; vs images: "
-          "e2e speed-up over feeding the images)")
+    print(f"(ms per re-plan of B observations, {args.clock} clock; e2e: fastest end-to-end re-plan; "
+          "Hz = 1000 / e2e; vs images: e2e speed-up over feeding the images)")
     e2e = {(b, m, s, i, k): ms for b, m, s, i, k, ms in ratios}
     for inference, steps in samplers[1:]:
         pairs = [(b, s, e2e[(b, "robot", s, *own)] / e2e[(b, "robot", s, inference, steps)])
@@ -252,6 +292,8 @@ def main() -> None:
         print(f"{inference} {steps} steps vs {own[0]} {own[1]} (robot mode, e2e): "
               + ", ".join(f"B={b} {s} samples {r:.2f}x" for b, s, r in pairs))
     tricks(policy, args.repeats, args.compile)
+    if args.accuracy:
+        accuracy(policy, args.accuracy, samplers + [("ddpm", k) for _, k in samplers[1:]])
     print(f"(total {time.perf_counter() - t0:.0f} s)")
 
 
