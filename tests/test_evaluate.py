@@ -125,7 +125,7 @@ def test_evaluation_is_reproducible(experiment, pose, micro_world, random_checkp
 
     first = run("first", "evaluation.batch_size=8")
     trajectories = list(first[0].values())
-    assert len(trajectories) == 3 and all(t.count(b"\n") > 20 for t in trajectories)  # 3 episodes, several plans
+    assert len(trajectories) == 6 and all(t.count(b"\n") > 20 for t in trajectories)  # 6 episodes, several plans
     assert run("again", "evaluation.batch_size=8") == first
     assert run("single", "evaluation.batch_size=1", "evaluation.workers=2") == first
     run("resumed", "evaluation.max_episodes=1")  # interrupted after one episode
