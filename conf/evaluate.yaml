@@ -31,7 +31,8 @@ evaluation:
   #                         kernels give the last rows of other sizes different bits)
   sampler: null           # ddpm | ddim: the reverse diffusion process; null: the checkpoint's (model.diffusion.inference)
   diffusion_steps: null   # denoising steps per plan, 1..model.diffusion.num_train_timesteps; null: the checkpoint's
-  #                         (model.diffusion.num_inference_steps); e.g. sampler=ddim diffusion_steps=5 halves the U-Net work
+  #                         (model.diffusion.num_inference_steps); k steps cost k/10 of the U-Net work of 10, and
+  #                         accuracy (benchmarks/replan_latency.py --accuracy): measure the success rate before using them
   device: cpu             # cuda for the policy on a GPU
   plots: 6                # the first k episodes drawn over their floor plans
   resume: true            # keep episodes already written in run_dir
