@@ -29,10 +29,10 @@ evaluation:
   #                         arithmetic, and so every trajectory, then does not depend on batch_size, on the
   #                         episodes sharing a round or on a resumption; keep it a multiple of 8 (the CPU
   #                         kernels give the last rows of other sizes different bits)
-  sampler: null           # ddpm | ddim: the reverse diffusion process; null: the checkpoint's (model.diffusion.inference)
+  sampler: null           # ddpm | ddim, the reverse process; null: the checkpoint's (model.diffusion.inference)
   diffusion_steps: null   # denoising steps per plan, 1..model.diffusion.num_train_timesteps; null: the checkpoint's
   #                         (model.diffusion.num_inference_steps); k steps cost k/10 of the U-Net work of 10, and
-  #                         accuracy (benchmarks/replan_latency.py --accuracy): measure the success rate before using them
+  #                         accuracy (benchmarks/replan_latency.py --accuracy): measure the success rate first
   device: cpu             # cuda for the policy on a GPU
   plots: 6                # the first k episodes drawn over their floor plans
   resume: true            # keep episodes already written in run_dir
