@@ -1,6 +1,7 @@
 """The policy's input builder: the route cue, the robot-frame goal, and training and rollout inputs built
 by the same code."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -17,6 +18,7 @@ from flona.evaluation.agents import FloDiffAgent
 from flona.evaluation.rollout import Observation
 from flona.map_frame import MapFrame
 from flona.planning.route import RouteGrid, route_ahead
+from test_policy import tiny_policy
 
 RELATIVE = InputConfig(condition="relative", route_points=8, route_spacing=0.25, route_clearance=0.1)
 
@@ -92,15 +94,19 @@ def test_training_and_rollout_inputs_are_equal_for_the_same_state(micro_world):
     t, g = 5, 30
     sample = sampler.sample(scene, k, t, g)
 
-    class Policy:  # the agent only reads the input settings here
-        inputs_cfg = RELATIVE
-
-    agent = FloDiffAgent(Policy(), context_size=3, image_size=32)
+    policy = tiny_policy("loc", inputs=dataclasses.asdict(RELATIVE))
+    agent = FloDiffAgent(policy, context_size=3, image_size=32)
     frames = [ds.frame(scene, k, i) for i in range(t - 3, t + 1)]
     obs = Observation(0, True, scene, ds.floor_plan(scene), ds.map_frame(scene), frames[-1], frames[:-1],
                       traj[t, :2], float(trajectory_yaws(traj[t:t + 1])[0]), traj[g, :2])
     batch = agent.batch([obs])
-    assert set(batch) == set(sample) - {"waypoints", "distance"}
+    assert set(batch) == set(sample) - {"waypoints", "distance", "obs_images", "floor_plan"} | {"obs_tokens",
+                                                                                              "plan_token"}
+    # the images' tokens, as the policy encodes the training sample's images
+    tokens = policy.encode_frames(torch.from_numpy(sample["obs_images"]))
+    plan_token = policy.encode_floor_plan(torch.from_numpy(sample["floor_plan"])[None])
+    torch.testing.assert_close(batch.pop("obs_tokens")[0], tokens, rtol=0, atol=1e-5)
+    torch.testing.assert_close(batch.pop("plan_token"), plan_token, rtol=0, atol=1e-5)
     for key, value in batch.items():
         if key == "heading_point":  # the data's look-at point vs one along the yaw: the same direction
             d1, d2 = sample[key] - sample["position"], value[0].numpy() - sample["position"]
@@ -143,8 +149,6 @@ def test_off_path_samples_keep_their_episode_goal(tmp_path):
 
 
 def test_fitted_action_range_covers_the_training_steps(micro_world):
-    from test_policy import tiny_policy
-
     dm = FloNaDataModule(str(micro_world), horizon=8, image_size=32, goal_min_offset=1, num_workers=0)
     waypoints = dm.training_waypoints(256)
     assert waypoints.shape == (256, 8, 2)
@@ -175,10 +179,7 @@ def test_bad_sampling_settings_name_the_key(kw, match):
 
 def test_agent_context_restarts_after_a_recovery_turn(two_rooms):
     plan, frame = two_rooms
-
-    class Policy:
-        inputs_cfg = RELATIVE
-
+    policy = tiny_policy("loc", inputs=dataclasses.asdict(RELATIVE))
     images = [np.full((32, 32, 3), v, np.uint8) for v in (10, 60, 110, 160, 210)]
 
     def obs(new, current, recent, turned=False):
@@ -186,10 +187,10 @@ def test_agent_context_restarts_after_a_recovery_turn(two_rooms):
                            np.array([-2.0, -1.0]), 0.0, np.array([2.0, -1.0]), turned=turned)
 
     for restart in (True, False):
-        agent = FloDiffAgent(Policy(), context_size=3, image_size=32, restart_after_turn=restart)
+        agent = FloDiffAgent(policy, context_size=3, image_size=32, restart_after_turn=restart)
         agent.batch([obs(True, 0, [])])
         agent.batch([obs(False, 3, [1, 2])])
-        frames = agent.batch([obs(False, 4, [], turned=True)])["obs_images"][0]
+        tokens = agent.batch([obs(False, 4, [], turned=True)])["obs_tokens"][0]
         expected = [4, 4, 4, 4] if restart else [1, 2, 3, 4]
-        want = np.stack([agent.inputs.frame(images[i]) for i in expected])
-        np.testing.assert_allclose(frames.numpy(), want, err_msg=f"restart_after_turn={restart}")
+        want = policy.encode_frames(torch.from_numpy(np.stack([agent.inputs.frame(images[i]) for i in expected])))
+        torch.testing.assert_close(tokens, want, rtol=0, atol=1e-5, msg=f"restart_after_turn={restart}")
