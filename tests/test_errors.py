@@ -141,7 +141,7 @@ def test_evaluation_refuses_a_broken_test_map(world, tmp_path, monkeypatch, caps
     trav.write_bytes(trav.read_bytes()[:100])
     before = C.snapshot(world.root)
     err = run(evaluate.main, eval_args(world.root, tmp_path, "+experiment=loc_astar_gt"), monkeypatch, capsys)
-    assert "pre-flight check" in err and f"{test_scene.name}/{trav.name}: unreadable image" in err
+    assert "pre-flight check" in err and f"{trav.parent.name}/{trav.name}: unreadable image" in err
     assert C.snapshot(world.root) == before
 
 
