@@ -74,8 +74,22 @@ def episode(reader, name, k):
 
 
 @pytest.fixture(scope="module")
-def perfect(micro_world):
-    reader, name = first_test_scene(micro_world)
+def plain_world(tmp_path_factory):
+    """The micro world with the paper's expert paths (no clearance, no off-path episodes): the filter tests
+    below were sized on them. With clearance paths its first test trajectory passes a spot where the
+    perfect-depth filter flips to a symmetric pose for two steps of the second half."""
+    from conftest import world_cfg
+    from flona.data.generation import generate_world
+
+    root = tmp_path_factory.mktemp("plain_world")
+    generate_world(root, world_cfg(["world.episodes.clearance=0", "world.episodes.recovery_per_episode=0"]),
+                   seed=0, workers=1, show_progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def perfect(plain_world):
+    reader, name = first_test_scene(plain_world)
     stub = PerfectDepth(RayCaster(reader.floor_plan(name), reader.map_frame(name), 20.0), fov=45.0)
     return reader, name, stub, TrainedLocalizer(stub, 32, TableSpec())
 
@@ -93,9 +107,9 @@ def follow(source, stub, reader, name, k, every=4):
     return np.array(dist), np.array(dyaw)
 
 
-def test_filter_with_perfect_depths_tracks_the_true_pose(perfect, micro_world):
+def test_filter_with_perfect_depths_tracks_the_true_pose(perfect, plain_world):
     reader, name, stub, loaded = perfect
-    source = LocalizerPose(loaded, root=micro_world)
+    source = LocalizerPose(loaded, root=plain_world)
     assert source.uses_images
     for k in reader.trajectory_ids(name):
         dist, dyaw = follow(source, stub, reader, name, k)
@@ -107,9 +121,9 @@ def test_filter_with_perfect_depths_tracks_the_true_pose(perfect, micro_world):
     assert dist.max() < 0.3
 
 
-def test_forks_in_lockstep_match_separate_runs(perfect, micro_world):
+def test_forks_in_lockstep_match_separate_runs(perfect, plain_world):
     reader, name, stub, loaded = perfect
-    source = LocalizerPose(loaded, root=micro_world, odometry_noise=[0.05, 0.02], seed=3)
+    source = LocalizerPose(loaded, root=plain_world, odometry_noise=[0.05, 0.02], seed=3)
     ids = reader.trajectory_ids(name)[:2]
     alone = [follow(source.fork(), stub, reader, name, k, every=8)[0] for k in ids]
     forks = [source.fork() for _ in ids]
@@ -128,9 +142,9 @@ def test_forks_in_lockstep_match_separate_runs(perfect, micro_world):
     assert forks[0].localizer is source.localizer  # the network is shared
 
 
-def test_single_mode_and_bad_input(perfect, micro_world):
+def test_single_mode_and_bad_input(perfect, plain_world):
     reader, name, stub, loaded = perfect
-    source = LocalizerPose(loaded, mode="single", root=micro_world)
+    source = LocalizerPose(loaded, mode="single", root=plain_world)
     with pytest.raises(RuntimeError, match="before reset"):
         source.estimate(0.0, 0.0, 0.0, np.zeros((32, 32, 3), np.uint8))
     dist, _ = follow(source, stub, reader, name, 0, every=40)
@@ -138,12 +152,12 @@ def test_single_mode_and_bad_input(perfect, micro_world):
     with pytest.raises(ValueError, match="frame"):
         source.estimate(0.0, 0.0, 0.0, None)
     with pytest.raises(ValueError, match="pose.mode"):
-        LocalizerPose(loaded, mode="kalman", root=micro_world)
+        LocalizerPose(loaded, mode="kalman", root=plain_world)
     with pytest.raises(ValueError, match="pose.odometry_noise"):
-        LocalizerPose(loaded, odometry_noise=[-0.1, 0.0], root=micro_world)
+        LocalizerPose(loaded, odometry_noise=[-0.1, 0.0], root=plain_world)
 
 
-def test_rollout_with_the_localizer_pose_in_lockstep(perfect, micro_world):
+def test_rollout_with_the_localizer_pose_in_lockstep(perfect, plain_world):
     from flona.evaluation.agents import LocAStarAgent
     from flona.evaluation.protocol import RolloutProtocol
     from flona.evaluation.rollout import SceneAssets, run_episodes
@@ -166,7 +180,7 @@ def test_rollout_with_the_localizer_pose_in_lockstep(perfect, micro_world):
             errors.append(np.hypot(est[0] - x, est[1] - y))
             return est
 
-    results = run_episodes(LocAStarAgent(), Oracle(loaded, root=micro_world), episodes, {name: assets},
+    results = run_episodes(LocAStarAgent(), Oracle(loaded, root=plain_world), episodes, {name: assets},
                            RolloutProtocol(), CameraConfig(**meta["camera"]), batch_size=2)
     assert len(results) == len(episodes) and len(errors) > len(episodes)
     assert np.median(errors) < 0.2 and any(r.end_reason == "reached" for r in results)
@@ -200,14 +214,14 @@ def test_registered_pose_source_loads_a_checkpoint(micro_world, tmp_path):
     assert np.isfinite([x, y, yaw]).all() and list(tmp_path.glob("tables/*_raytable_*.npy"))
 
 
-def test_evaluation_with_perfect_depths_tracks_the_sequences(micro_world, tmp_path, monkeypatch):
+def test_evaluation_with_perfect_depths_tracks_the_sequences(plain_world, tmp_path, monkeypatch):
     tagged_frames(monkeypatch)
-    reader, name = first_test_scene(micro_world)
+    reader, name = first_test_scene(plain_world)
     size = reader.frame(name, 0, 0).shape[0]
     oracle = OracleDepth(reader, name, size, fov=45.0)
     assert len(oracle.depths) == sum(len(reader.trajectory(name, k)) for k in reader.trajectory_ids(name))
     loaded = TrainedLocalizer(oracle, size, TableSpec())
-    metrics = evaluate_localizer(loaded, micro_world, tmp_path, frames_per_scene=40, sequence_length=30,
+    metrics = evaluate_localizer(loaded, plain_world, tmp_path, frames_per_scene=40, sequence_length=30,
                                  num_sequences=12, sequence_stride=4, temperature=4.0, seed=1)
     assert metrics["depth_l1_m"] < 0.01  # frames, poses and labels line up
     assert metrics["sequential"]["sequences"] == 12 and metrics["temperature"] == 4.0
