@@ -105,10 +105,6 @@ class RouteGrid:
         points[keep] = averaged[keep]
         return shortcut(self.roomy, points)
 
-    def is_free(self, xy: np.ndarray) -> np.ndarray:
-        """(..., 2) metres -> (...) bool: at least the robot radius from every obstacle."""
-        return self.grid.is_free(xy)
-
 
 def route_ahead(route: np.ndarray, points: int, spacing: float) -> np.ndarray:
     """(points, 2): the route's points every ``spacing`` metres after its start, held at its end."""
