@@ -150,10 +150,11 @@ def test_off_path_samples_keep_their_episode_goal(tmp_path):
 
 def test_fitted_action_range_covers_the_training_steps(micro_world):
     dm = FloNaDataModule(str(micro_world), horizon=8, image_size=32, goal_min_offset=1, num_workers=0)
-    waypoints = dm.training_waypoints(256)
-    assert waypoints.shape == (256, 8, 2)
+    labels = dm.training_labels(256)
+    waypoints = labels["waypoints"]
+    assert waypoints.shape == (256, 8, 2) and "obs_images" not in labels and "floor_plan" not in labels
     policy = tiny_policy(normalizer=dict(fit=True))
-    policy.fit_normalizer(waypoints)
+    policy.fit_normalizer(labels)
     low, high = policy.normalizer.low, policy.normalizer.high
     assert (high - low < torch.tensor([7.5, 8.0])).all()  # tighter than the authors' fixed range
     encoded = policy.normalizer.encode(waypoints)

@@ -93,7 +93,7 @@ def test_forward_and_prediction_shapes(variant):
 def test_prediction_is_placed_in_the_world_frame(monkeypatch):
     policy = tiny_policy("loc")
     forward = torch.tensor([[1.0, 0.0], [2.0, 0.5]]).expand(1, 1, 2, 2)  # robot frame, metres
-    monkeypatch.setattr(policy, "_sample", lambda net, enc, n, gen: forward.expand(enc.cond.shape[0], n, 2, 2))
+    monkeypatch.setattr(policy, "_sample", lambda net, enc, n, gen, prior=None: forward.expand(enc.cond.shape[0], n, 2, 2))
     batch = make_batch(1)
     batch.update(position=torch.tensor([[2.0, 3.0]]), yaw=torch.tensor([math.pi / 2]))
     expected = torch.tensor([[[2.0, 4.0], [1.5, 5.0]]])
@@ -103,7 +103,7 @@ def test_prediction_is_placed_in_the_world_frame(monkeypatch):
 
 def test_naive_places_the_chunk_at_its_predicted_pose(monkeypatch):
     policy = tiny_policy("naive")
-    monkeypatch.setattr(policy, "_sample", lambda net, enc, n, gen: torch.zeros(enc.cond.shape[0], n, H, 2))
+    monkeypatch.setattr(policy, "_sample", lambda net, enc, n, gen, prior=None: torch.zeros(enc.cond.shape[0], n, H, 2))
     batch = make_batch(2)
     net = policy.net.eval()
     predicted = net.encode(net.obs_encoder(batch["obs_images"]), net.encode_floor_plan(batch["floor_plan"], None),

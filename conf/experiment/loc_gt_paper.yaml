@@ -1,6 +1,6 @@
 # @package _global_
 # Loc-FloDiff(GT) with the paper's recipe: world-coordinate condition, goals at least H_p ahead, expert
-# episodes only, the authors' fixed action range, constant lr 1e-4, no EMA. Compare with loc_gt.
+# episodes only, the chunk denoised itself, the authors' fixed action range, constant lr 1e-4, no EMA. Compare with loc_gt.
 defaults:
   - override /model: loc_flodiff
   - override /pose: gt
@@ -8,6 +8,7 @@ experiment: loc_gt_paper
 task: policy
 agent: flodiff
 model:
+  action_prior: none
   inputs:
     condition: absolute
   normalizer:

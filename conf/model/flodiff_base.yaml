@@ -51,6 +51,8 @@ inputs:                  # how flona.data.inputs.PolicyInputs builds the inputs,
   route_clearance: 0.1   # metres beyond it kept from walls where there is room
   route_cell: 0.05       # metres
   look_ahead: 0.27       # metres: heading point ahead of the pose where the data has none (rollouts)
+action_prior: route      # the chunk denoised is the residual to: route (the floor-plan route cue, steps of
+#                          normalizer.spacing) | goal (the straight line to the goal) | none (the paper: the chunk)
 diffusion:
   num_train_timesteps: 10
   beta_schedule: squaredcos_cap_v2

@@ -4,3 +4,4 @@ defaults:
   - flodiff_base
   - _self_
 variant: loc_diff
+action_prior: goal       # the route cue comes from the floor plan, which Loc-Diff masks

@@ -6,3 +6,4 @@ defaults:
 variant: naive
 inputs:
   condition: absolute    # it conditions on its own predicted pose, in world coordinates
+action_prior: none       # a prior is placed at the given pose, which naive does not have

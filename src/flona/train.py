@@ -52,7 +52,7 @@ def train(cfg: DictConfig) -> dict:
         check_weights_fit(model, ckpt, ckpt_path)
         del ckpt
     if getattr(model, "normalizer_cfg", None) is not None and model.normalizer_cfg.fit and ckpt_path is None:
-        model.fit_normalizer(datamodule.training_waypoints())  # a resumed run restores it from the checkpoint
+        model.fit_normalizer(datamodule.training_labels())  # a resumed run restores it from the checkpoint
     loggers = build_loggers(cfg)
     with config_errors("trainer", MisconfigurationException):
         trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, plugins=[AtomicCheckpointIO()],

@@ -129,19 +129,19 @@ class FloNaDataModule(L.LightningDataModule):
             self.train_set = SegmentStream(self.root, self.cfg, self.train_split, self.segments_per_episode, self.seed)
             self.val_set = FixedSegments(self.root, self.cfg, self.val_split, self.val_samples, self.seed + 1)
 
-    def training_waypoints(self, num_samples: int = 4096) -> torch.Tensor:
-        """(N, H_p, 2) robot-frame waypoint labels (metres) of samples drawn as training draws them, read
-        without images (to fit the action normaliser)."""
+    def training_labels(self, num_samples: int = 4096) -> dict[str, torch.Tensor]:
+        """Samples drawn as training draws them, without images (to fit the action normaliser): the labels
+        (``waypoints`` (N, H_p, 2) robot-frame metres, ``distance``) and the pose, goal and route inputs."""
         self.setup()
         stream = self.train_set
+        s = stream.sampler
         rng = np.random.default_rng([self.seed, 7])
         out = []
         for i in rng.integers(0, len(stream.episode_keys), num_samples):
             scene, k = stream.episode_keys[i]
-            s = stream.sampler
             t, g = s.draw_indices(rng, len(s.trajectory(scene, k)), s.recovery.get((scene, k)))
-            out.append(s.labels(scene, k, t, g)[2])
-        return torch.from_numpy(np.stack(out))
+            out.append(s.sample(scene, k, t, g, images=False))
+        return {key: torch.from_numpy(np.stack([o[key] for o in out])) for key in out[0]}
 
     def _loader(self, dataset, **kwargs) -> DataLoader:
         return DataLoader(dataset, batch_size=self.batch_size, num_workers=self.num_workers,

@@ -119,13 +119,18 @@ class SegmentSampler:
             distance = (g - t) * spacing
         return yaw, goal, to_robot_frame(future, traj[t, :2], yaw).astype(np.float32), distance
 
-    def sample(self, scene: str, k: int, t: int, g: int) -> dict[str, np.ndarray]:
+    def sample(self, scene: str, k: int, t: int, g: int, images: bool = True) -> dict[str, np.ndarray]:
+        """The sample at frame t with its goal at index g; ``images=False`` leaves out the frames and the
+        floor plan (the labels and the pose / goal / route inputs only, cheap to draw in thousands)."""
         traj = self.trajectory(scene, k)
         yaw, goal, waypoints, distance = self.labels(scene, k, t, g)
-        context = [max(i, 0) for i in range(t - self.cfg.context_size, t + 1)]
-        frames = np.stack([self.inputs.frame(self.ds.frame(scene, k, i)) for i in context])
         plan, frame = self.scene_map(scene)
-        sample = self.inputs(scene, plan, frame, frames, traj[t, :2], yaw, goal, heading_point=traj[t, 2:4])
+        sample = self.inputs.without_frames(scene, plan, frame, traj[t, :2], yaw, goal, heading_point=traj[t, 2:4])
+        if images:
+            context = [max(i, 0) for i in range(t - self.cfg.context_size, t + 1)]
+            sample["obs_images"] = np.stack([self.inputs.frame(self.ds.frame(scene, k, i)) for i in context])
+        else:
+            del sample["floor_plan"]
         sample["waypoints"] = waypoints
         sample["distance"] = np.float32(distance)
         return sample

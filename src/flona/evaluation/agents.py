@@ -210,7 +210,7 @@ class FloDiffAgent:
         return out
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:
-        from flona.policies.flodiff import rotate
+        from flona.policies.priors import rotate
 
         if not observations:
             return []

@@ -16,6 +16,8 @@ Conditioning (``inputs.condition``): ``absolute`` (the paper) puts [position, go
 Variants: ``naive`` predicts its pose with f_p and conditions on that prediction (absolute only); ``loc``
 conditions on the given pose; ``loc_diff`` masks everything that comes from the floor plan (its token and
 the route cue).
+Action prior (``action_prior``, ``policies.priors``): none (the paper) denoises the waypoints themselves;
+``goal`` / ``route`` denoise their residual to the straight line to the goal / to the floor-plan route cue.
 Validation ADE/FDE compare the sampled chunk with the expert waypoints in the robot frame, i.e. the
 action itself (for loc variants the same distances as in the world frame; naive's world placement would
 add its pose error, reported separately as val/pose_error).
@@ -42,6 +44,8 @@ from flona.config import to_dataclass
 from flona.data.inputs import InputConfig
 from flona.networks import ConditionalUnet1D, ContextFusion, FloorPlanEncoder, MLPHead, ObservationEncoder
 from flona.policies.normalizer import ActionNormalizer
+from flona.policies.priors import (PRIORS, rotate, route_reference, straight_ahead_reference,
+                                 straight_line_reference)
 
 VARIANTS = ("naive", "loc", "loc_diff")
 
@@ -213,31 +217,6 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def rotate(xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
-    """Rotate (B, ..., 2) points by (B,) yaw (counter-clockwise)."""
-    c, s = torch.cos(yaw), torch.sin(yaw)
-    shape = (-1,) + (1,) * (xy.ndim - 2)
-    c, s = c.view(shape), s.view(shape)
-    return torch.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], dim=-1)
-
-
-def straight_ahead_reference(batch_size: int, horizon: int, spacing: float, like: torch.Tensor) -> torch.Tensor:
-    """(B, horizon, 2) robot-frame points: constant ``spacing`` steps along the current heading."""
-    steps = torch.arange(1, horizon + 1, device=like.device, dtype=like.dtype) * spacing
-    return torch.stack([steps, torch.zeros_like(steps)], -1).expand(batch_size, horizon, 2)
-
-
-def straight_line_reference(position: torch.Tensor, yaw: torch.Tensor, goal: torch.Tensor, horizon: int,
-                            spacing: float) -> torch.Tensor:
-    """(B, horizon, 2) robot-frame points spaced ``spacing`` along the line to the goal, stopping at it."""
-    to_goal = rotate(goal - position, -yaw)
-    length = to_goal.norm(dim=-1, keepdim=True)
-    direction = to_goal / length.clamp(min=1e-9)
-    steps = torch.arange(1, horizon + 1, device=position.device, dtype=position.dtype) * spacing
-    along = torch.minimum(steps[None], length)  # (B, horizon)
-    return along[..., None] * direction[:, None]
-
-
 class FloDiffPolicy(L.LightningModule):
     """FloDiff as a LightningModule: ``forward(batch) -> (loss, info)``, ``predict_action_chunk(batch)``.
 
@@ -250,7 +229,8 @@ class FloDiffPolicy(L.LightningModule):
                  encoder: dict | None = None, fusion: dict | None = None, unet: dict | None = None,
                  heads: dict | None = None, normalizer: dict | None = None, diffusion: dict | None = None,
                  loss_weights: dict | None = None, optimizer: dict | None = None, lr_scheduler: dict | None = None,
-                 ema: dict | None = None, inputs: dict | None = None, val_num_samples: int = 1, val_seed: int = 0):
+                 ema: dict | None = None, inputs: dict | None = None, action_prior: str = "none",
+                 val_num_samples: int = 1, val_seed: int = 0):
         super().__init__()
         hparams = {k: _plain(v) for k, v in locals().items() if k not in ("self", "__class__")}
         self.save_hyperparameters(hparams)
@@ -271,6 +251,8 @@ class FloDiffPolicy(L.LightningModule):
             raise ValueError("model.inputs.condition: the naive variant predicts its own pose and conditions on it "
                              "in world coordinates; use model.inputs.condition=absolute")
         self.normalizer_cfg: NormalizerConfig = cfg["normalizer"]
+        self.action_prior = action_prior
+        self._check_action_prior()
         self.diffusion_cfg: DiffusionConfig = cfg["diffusion"]
         self.weights: LossWeights = cfg["loss_weights"]
         self.optimizer_cfg: OptimizerConfig = cfg["optimizer"]
@@ -389,11 +371,44 @@ class FloDiffPolicy(L.LightningModule):
             given_pose = torch.cat([batch["position"], batch["heading_point"]], dim=1) / self.pose_scale
         return net.encode(tokens, plan_token, batch["goal"] / self.pose_scale, given_pose)
 
-    def fit_normalizer(self, waypoints: torch.Tensor) -> None:
-        """Set the action range from (N, H, 2) robot-frame training waypoints (metres), ``fit_margin`` wider."""
+    def _check_action_prior(self) -> None:
+        if self.action_prior not in PRIORS:
+            raise ValueError(f"model.action_prior must be one of {PRIORS}, got {self.action_prior!r}")
+        if self.action_prior != "none" and self.variant == "naive":
+            raise ValueError("model.action_prior: the naive variant has no given pose to place a prior at; use none")
+        if self.action_prior == "route":
+            c = self.inputs_cfg
+            if self.variant == "loc_diff" or not c.uses_route:
+                raise ValueError("model.action_prior=route needs the route cue (model.inputs.condition=relative, "
+                                 "route_points > 0), which loc_diff masks; use goal or none")
+            if c.route_points * c.route_spacing < self.horizon * self.normalizer_cfg.spacing:
+                raise ValueError(f"model.action_prior=route: the route cue (route_points * route_spacing = "
+                                 f"{c.route_points * c.route_spacing:g} m) must reach as far as the horizon "
+                                 f"(horizon * normalizer.spacing = {self.horizon * self.normalizer_cfg.spacing:g} m)")
+
+    def prior(self, batch: dict) -> torch.Tensor | None:
+        """(B, H, 2) robot-frame metres the policy refines (``model.action_prior``), None for none."""
+        spacing = self.normalizer_cfg.spacing
+        if self.action_prior == "goal":
+            return straight_line_reference(batch["position"], batch["yaw"], batch["goal"], self.horizon, spacing)
+        if self.action_prior == "route":
+            return self._route_reference(batch)
+        return None
+
+    def _route_reference(self, batch: dict) -> torch.Tensor:
+        c = self.inputs_cfg
+        return route_reference(batch["route"], c.route_points * c.route_spacing, self.horizon,
+                               self.normalizer_cfg.spacing)
+
+    def fit_normalizer(self, labels: dict) -> None:
+        """Set the action range from training labels, ``fit_margin`` wider: ``labels["waypoints"]`` (N, H, 2)
+        robot-frame metres, with the keys the action prior reads (``training_labels`` of the DataModule);
+        the range is that of the residual to the prior."""
         n = self.normalizer_cfg
         spacing = float(self.normalizer.spacing)
-        steps = waypoints.float() / spacing
+        waypoints = labels["waypoints"].float()
+        prior = self.prior({k: v.float() for k, v in labels.items()})
+        steps = (waypoints if prior is None else waypoints - prior) / spacing
         deltas = torch.diff(steps, dim=1, prepend=torch.zeros_like(steps[:, :1])).reshape(-1, 2)
         low, high = deltas.min(dim=0).values, deltas.max(dim=0).values
         width = (high - low).clamp(min=1e-3)
@@ -403,7 +418,8 @@ class FloDiffPolicy(L.LightningModule):
     # ---------------------------------------------------------------- training
 
     def _losses(self, net: FloDiffNet, batch: dict, enc: Encoded, generator: torch.Generator | None = None):
-        actions = self.normalizer.encode(batch["waypoints"])
+        prior = self.prior(batch)
+        actions = self.normalizer.encode(batch["waypoints"] if prior is None else batch["waypoints"] - prior)
         b = actions.shape[0]
         if generator is None:
             noise = torch.randn_like(actions)
@@ -462,15 +478,19 @@ class FloDiffPolicy(L.LightningModule):
         generator = torch.Generator().manual_seed(self.val_seed + batch_idx)
         enc = self._encode(net, batch)
         _, info = self._losses(net, batch, enc, generator)
-        sampled = self._sample(net, enc, self.val_num_samples, generator).mean(dim=1)  # (B, H, 2) robot frame
-        expert = batch["waypoints"]
+        sampled = self._sample(net, enc, self.val_num_samples, generator, self.prior(batch)).mean(dim=1)
+        expert = batch["waypoints"]  # (B, H, 2) robot frame, as sampled
         spacing = float(self.normalizer.spacing)
-        straight = straight_line_reference(batch["position"], batch["yaw"], batch["goal"], self.horizon, spacing)
-        ahead = straight_ahead_reference(expert.shape[0], self.horizon, spacing, expert)
+        references = {"": sampled,
+                      "straight_": straight_line_reference(batch["position"], batch["yaw"], batch["goal"],
+                                                           self.horizon, spacing),
+                      "ahead_": straight_ahead_reference(expert.shape[0], self.horizon, spacing, expert)}
+        if "route" in batch:  # following the floor-plan route: what planning on the floor plan does
+            references["route_"] = self._route_reference(batch)
         metrics = {"diffusion_loss": info["diffusion_loss"], "distance_error": info["distance_error"]}
         if "pose_error" in info:
             metrics["pose_error"] = info["pose_error"]
-        for name, pred in (("", sampled), ("straight_", straight), ("ahead_", ahead)):
+        for name, pred in references.items():
             error = (pred - expert).norm(dim=-1)  # (B, H) metres
             metrics[f"{name}ade"], metrics[f"{name}fde"] = error.mean(), error[:, -1].mean()
         self.log_dict({f"val/{k}": v for k, v in metrics.items()}, batch_size=expert.shape[0], sync_dist=True)
@@ -506,8 +526,9 @@ class FloDiffPolicy(L.LightningModule):
         return self.ema_net if self.ema_net is not None else self.net
 
     def _sample(self, net: FloDiffNet, enc: Encoded, num_samples: int,
-                generator: torch.Generator | list[torch.Generator] | None):
-        """Denoise ``num_samples`` chunks per sample -> (B, num_samples, H, 2) robot-frame metres.
+                generator: torch.Generator | list[torch.Generator] | None, prior: torch.Tensor | None = None):
+        """Denoise ``num_samples`` chunks per sample -> (B, num_samples, H, 2) robot-frame metres, added to
+        ``prior`` (B, H, 2) robot-frame metres when there is one.
 
         ``generator``: one (CPU) generator for the whole batch, a list of B, one per sample (that sample's
         initial and step noise come from its own generator alone, whatever else is in the batch), or None
@@ -524,7 +545,8 @@ class FloDiffPolicy(L.LightningModule):
         for t in scheduler.timesteps:
             eps = net.unet(x, t.to(cond.device), cond)
             x = scheduler.step(eps, t, x, generator=generator).prev_sample
-        return self.normalizer.decode(x).view(b, num_samples, self.horizon, 2)
+        chunk = self.normalizer.decode(x).view(b, num_samples, self.horizon, 2)
+        return chunk if prior is None else chunk + prior[:, None]
 
     @contextlib.contextmanager
     def _inference(self):
@@ -584,7 +606,7 @@ class FloDiffPolicy(L.LightningModule):
         batch = self._prepare(batch, self._input_keys(training=False, batch=batch))
         with self._inference() as net:
             enc = self._encode(net, batch)
-            chunk = self._sample(net, enc, num_samples, generator)
+            chunk = self._sample(net, enc, num_samples, generator, self.prior(batch))
         if frame == "robot":
             return chunk.mean(dim=1) if average else chunk
         if enc.pose is not None:
