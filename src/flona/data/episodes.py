@@ -108,7 +108,7 @@ class ExpertPlanner:
     def path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
         if self.routes is None:
             return plan_path(self.grid, start, goal, smooth=self.cfg.smooth)
-        return self.routes.route(start, goal, smooth=self.cfg.smooth)
+        return self.routes.route(start, goal, smooth=self.cfg.smooth, join=False)
 
     def episode(self, start: np.ndarray, goal: np.ndarray, start_yaw: float | None = None) -> Episode | None:
         path = self.path(start, goal)

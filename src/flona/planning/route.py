@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import scipy.sparse as sp
 from scipy import ndimage
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from flona.map_frame import MapFrame
 from flona.planning.grid import PlanningGrid, free_space
@@ -37,13 +37,16 @@ class RouteGrid:
         self.index = -np.ones(free.shape, np.int64)
         self.cells = np.argwhere(free)
         self.index[free] = np.arange(len(self.cells))
-        self.labels, _ = ndimage.label(free, structure=np.ones((3, 3)))
         # metres from each free cell to the nearest cell outside the free space (the radius already taken off)
         spare = cv2.distanceTransform(np.pad(free, 1).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         spare = (spare[1:-1, 1:-1] - 0.5) * self.grid.cell
         penalty = (clearance_weight * np.clip(1.0 - spare / clearance, 0.0, 1.0) if clearance > 0
                    else np.zeros_like(spare))
         self.graph = self._graph(free, penalty)
+        # regions as the graph connects them (no corner cutting): 0 off the free space, 1.. per region
+        _, region = connected_components(self.graph, directed=False)
+        self.labels = np.zeros(free.shape, np.int64)
+        self.labels[free] = region + 1
         self._nearest: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _graph(self, free: np.ndarray, penalty: np.ndarray) -> sp.csr_matrix:
@@ -81,10 +84,16 @@ class RouteGrid:
         rows, cols = self._nearest[label]
         return int(rows[r, c]), int(cols[r, c])
 
-    def route(self, start: np.ndarray, goal: np.ndarray, smooth: bool = True) -> np.ndarray:
-        """(N, 2) metres from ``start`` to ``goal``, both exactly. Points off the free space are joined to
-        the nearest free cell of the goal's region first (a pose next to a wall, a goal in furniture)."""
+    def route(self, start: np.ndarray, goal: np.ndarray, smooth: bool = True, join: bool = True) -> np.ndarray | None:
+        """(N, 2) metres from ``start`` to ``goal``, both exactly. ``join``: points off the free space (a pose
+        next to a wall, a goal in furniture) or in another region are joined to the nearest free cell of the
+        goal's region first, by a straight segment; ``join=False``: None unless both lie on free cells of
+        one region (an expert's path, which must stay free all along)."""
         start, goal = np.asarray(start, float), np.asarray(goal, float)
+        if not join:
+            a, b = self._clip(start), self._clip(goal)
+            if not (self.grid.free[a] and self.grid.free[b] and self.labels[a] == self.labels[b]):
+                return None
         goal_cell = self.snap(goal)
         start_cell = self.snap(start, int(self.labels[goal_cell]))
         _, pred = dijkstra(self.graph, directed=False, indices=int(self.index[goal_cell]), return_predecessors=True)
@@ -92,6 +101,8 @@ class RouteGrid:
         while node >= 0:
             chain.append(node)
             node = int(pred[node])
+        if chain[-1] != int(self.index[goal_cell]):  # cannot happen: both cells lie in one region of the graph
+            raise RuntimeError("RouteGrid.route: the start's cell is not connected to the goal's")
         points = np.concatenate([start[None], self.grid.cell_centers(self.cells[chain]), goal[None]])
         if not smooth:
             return points
