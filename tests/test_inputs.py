@@ -195,3 +195,72 @@ def test_agent_context_restarts_after_a_recovery_turn(two_rooms):
         expected = [4, 4, 4, 4] if restart else [1, 2, 3, 4]
         want = policy.encode_frames(torch.from_numpy(np.stack([agent.inputs.frame(images[i]) for i in expected])))
         torch.testing.assert_close(tokens, want, rtol=0, atol=1e-5, msg=f"restart_after_turn={restart}")
+
+
+def test_regions_follow_the_route_graph_and_expert_routes_never_jump_walls():
+    """Two free rooms touching only at a corner: 8-connected pixels would join them, the route graph (no
+    corner cutting) does not, so an expert route between them is refused and never cuts the corner."""
+    frame = MapFrame(100, 200, 0.05)  # 10 m x 5 m at 5 cm per pixel, one pixel per route cell
+    plan = np.zeros((100, 200), np.uint8)
+    plan[10:50, 10:100] = 255  # upper-left room
+    plan[50:90, 100:190] = 255  # lower-right room: shares only the corner (50, 100) with the first
+    grid = RouteGrid(plan, frame, radius=0.0, cell=0.05)
+    a, b = frame.pixel_to_world(np.array([[50.0, 30.0], [150.0, 70.0]]))  # room centres, (col, row) pixels
+    assert grid.labels[30, 50] != grid.labels[70, 150]
+    assert grid.route(a, b, join=False) is None
+    inside = grid.route(a, a + [1.0, 0.5], join=False)
+    assert inside is not None and grid.grid.is_free(inside).all()
+
+
+def test_the_route_prior_steps_along_the_cue_and_is_held_at_its_end(two_rooms):
+    from flona.policies import route_reference, straight_line_reference
+
+    plan, frame = two_rooms
+    builder = PolicyInputs(RELATIVE, image_size=32)
+    position, goal = np.array([-2.0, -1.0]), np.array([-2.0, 0.5])
+    cue = torch.from_numpy(builder.route("A_0", plan, frame, position, math.pi / 2, goal))[None]
+    prior = route_reference(cue, 8 * 0.25, horizon=40, spacing=0.045)[0]
+    assert prior.shape == (40, 2)
+    np.testing.assert_allclose(prior[:33, 0], 0.045 * np.arange(1, 34), atol=0.03)  # ahead, steps of 0.045 m
+    np.testing.assert_allclose(prior[:, 1], 0.0, atol=0.03)
+    np.testing.assert_allclose(prior[34:], np.repeat(cue[0, -1:].numpy() * 2.0, 6, axis=0), atol=1e-6)  # at the goal
+    # an L-shaped cue: 0.1 m ahead, then left; steps keep their length around the corner
+    corner = torch.tensor([[[0.1, 0.0], [0.1, 0.2], [0.1, 0.4]]]) / 0.6
+    bent = route_reference(corner, 0.6, horizon=4, spacing=0.1)[0]
+    torch.testing.assert_close(bent, torch.tensor([[0.1, 0.0], [0.1, 0.1], [0.1, 0.2], [0.1, 0.3]]))
+    # the goal prior is the same construction on the straight line
+    line = straight_line_reference(torch.zeros(1, 2), torch.zeros(1), torch.tensor([[0.0, 0.1]]), 3, 0.045)
+    torch.testing.assert_close(line[0], torch.tensor([[0.0, 0.045], [0.0, 0.09], [0.0, 0.1]]))
+
+
+def test_with_a_prior_the_policy_learns_and_samples_the_residual(monkeypatch):
+    from flona.policies import route_reference
+    from test_policy import make_batch
+
+    policy = tiny_policy(action_prior="route", inputs=vars(RELATIVE))
+    batch = make_batch()
+    batch["route"] = torch.rand(4, 8, 2) * 0.5
+    prior = route_reference(batch["route"], 2.0, batch["waypoints"].shape[1], 0.045)
+    seen = []
+    encode = policy.normalizer.encode
+    monkeypatch.setattr(policy.normalizer, "encode", lambda w: seen.append(w) or encode(w))
+    policy(batch)
+    torch.testing.assert_close(seen[0], batch["waypoints"] - prior)  # the training target is the residual
+    monkeypatch.setattr(policy.normalizer, "decode", lambda x: torch.zeros_like(x))
+    chunk = policy.predict_action_chunk(batch, num_samples=2, frame="robot")
+    torch.testing.assert_close(chunk, prior)  # a zero residual follows the route
+    # the fitted range is the residual's
+    policy.fit_normalizer({**batch, "waypoints": prior})
+    assert (policy.normalizer.high - policy.normalizer.low).max() < 0.01
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (dict(action_prior="planner"), "model.action_prior must be one of"),
+    (dict(variant="loc_diff", action_prior="route", inputs=vars(RELATIVE)), "loc_diff masks"),
+    (dict(action_prior="route"), "needs the route cue"),
+    (dict(action_prior="route", inputs={**vars(RELATIVE), "route_points": 1}), "must reach as far as the horizon"),
+    (dict(variant="naive", action_prior="goal"), "naive variant"),
+])
+def test_bad_action_priors_name_the_key(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        tiny_policy(**overrides)
