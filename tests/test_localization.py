@@ -270,3 +270,12 @@ def test_interior_only_tables_skip_cells_outside_the_outer_walls():
     assert everywhere.valid.sum() == len(rows) + (40 * 40 - 20 * 20)  # plus the free cells outside
     fp[190:210, 100:110] = 255  # an opening to the outside: no inside any more, every free cell is kept
     assert build_table(fp, frame, interior_only=True).valid.sum() == build_table(fp, frame).valid.sum()
+
+
+def test_the_localization_layer_does_not_import_the_evaluation_layer():
+    import subprocess
+    import sys
+
+    code = ("import sys, flona.localization; "
+            "sys.exit(any(m.startswith('flona.evaluation') for m in sys.modules))")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

@@ -16,7 +16,7 @@ from flona.evaluation.pose_sources import make_pose_source
 from flona.localization import F3LocLocalizer, LocalizerDataModule, RayCaster, floorplan_depths
 from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
 from flona.localization.evaluation import evaluate_localizer, evaluate_localizer_from_config
-from flona.localization.pose_source import LocalizerPose
+from flona.evaluation.localizer_pose import LocalizerPose
 from flona.map_frame import MapFrame
 
 TINY_NET = dict(backbone="test_resnet", num_bins=16, embed_dim=32, num_heads=4)

@@ -1,4 +1,4 @@
-# The F3Loc-style localizer's pose from the rendered frames (flona.localization.pose_source.LocalizerPose).
+# The F3Loc-style localizer's pose from the rendered frames (flona.evaluation.localizer_pose.LocalizerPose).
 name: localizer
 checkpoint: null            # required: <f3loc run dir>/checkpoints/last.ckpt (python -m flona.train +experiment=f3loc)
 mode: filter                # filter: histogram filter over the episode | single: every frame on its own

@@ -64,8 +64,6 @@ def evaluate(cfg: DictConfig) -> dict:
         from flona.localization.evaluation import evaluate_localizer_from_config
 
         return evaluate_localizer_from_config(cfg, run_dir)
-    if cfg.pose.name == "localizer":
-        import flona.localization.pose_source  # noqa: F401  registers pose=localizer
     from flona.evaluation.benchmark import load_benchmark
     from flona.evaluation.pose_sources import make_pose_source
     from flona.evaluation.protocol import RolloutProtocol

@@ -1,15 +1,17 @@
-"""Where an agent's pose comes from during a rollout: the truth, the truth plus noise, or (later) a localizer.
+"""Where an agent's pose comes from during a rollout: the truth, the truth plus noise, or the localizer.
 
 A pose source serves one episode at a time: ``reset(episode)`` at its start, then ``estimate`` before
 each plan with the true pose and the current frame. The rollout runs several episodes at once and
 asks ``fork()`` for one independent instance per running episode.
 
-New kinds register a builder under a name; ``make_pose_source(cfg)`` builds one from a config node
-``{name: <kind>, <builder keyword arguments>...}`` (``conf/pose/*.yaml``).
+``make_pose_source(cfg)`` builds one from a config node ``{name: <kind>, <builder keyword arguments>...}``
+(``conf/pose/*.yaml``); the localizer's module (``localizer_pose``, which needs torch) is imported only
+when asked for. New kinds register a builder under a name (``register_pose_source``).
 """
 
 from __future__ import annotations
 
+import importlib
 import inspect
 from typing import Any, Callable, Protocol
 
@@ -75,7 +77,10 @@ class NoisyPose:
         return float(true_x + dx), float(true_y + dy), float(true_yaw + dyaw)
 
 
-POSE_SOURCES: dict[str, Callable[..., PoseSource]] = {"gt": GroundTruthPose, "noisy": NoisyPose}
+POSE_SOURCES: dict[str, Callable[..., PoseSource] | str] = {
+    "gt": GroundTruthPose, "noisy": NoisyPose,
+    "localizer": "flona.evaluation.localizer_pose:LocalizerPose",  # "module:attribute", imported on demand
+}
 
 
 def register_pose_source(name: str, builder: Callable[..., PoseSource]) -> None:
@@ -92,6 +97,9 @@ def make_pose_source(cfg: Any) -> PoseSource:
     if name not in POSE_SOURCES:
         raise ValueError(f"pose.name must be one of {sorted(POSE_SOURCES)}, got {name!r}")
     builder = POSE_SOURCES[name]
+    if isinstance(builder, str):
+        module, attribute = builder.split(":")
+        builder = getattr(importlib.import_module(module), attribute)
     accepted = inspect.signature(builder).parameters
     unknown = sorted(set(params) - set(accepted))
     if unknown and not any(p.kind is p.VAR_KEYWORD for p in accepted.values()):

@@ -1,7 +1,7 @@
 """The F3Loc-style localizer: floor-plan depth of image columns, ray-cast tables, matching and filtering.
 
-The rollout pose source lives in ``flona.localization.pose_source`` (importing it registers
-``pose.name=localizer``); it is not imported here, so that this package does not load the evaluation layer.
+The rollout pose source built on it (``pose.name=localizer``) is the evaluation layer's,
+``flona.evaluation.localizer_pose``: imports run from evaluation to localization, never back.
 """
 
 from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer

@@ -1,6 +1,6 @@
 """The localizer as a rollout pose source: ``pose.name=localizer`` (``conf/pose/localizer.yaml``).
 
-Importing this module registers it with ``flona.evaluation.pose_sources.make_pose_source``.
+``flona.evaluation.pose_sources.make_pose_source`` imports it when a config asks for it.
 
 Per estimate the network predicts the current frame's column depths; ``mode="single"`` matches them
 alone against the scene's ray table, ``mode="filter"`` runs a histogram filter over the episode: reset
@@ -24,7 +24,6 @@ import torch
 
 from flona.data.transforms import prepare_image
 from flona.evaluation.episode import EpisodeSpec, episode_seed
-from flona.evaluation.pose_sources import register_pose_source
 from flona.localization.checkpoint import TrainedLocalizer, load_localizer
 from flona.localization.filter import HistogramFilter, TableMatcher, relative_motion
 from flona.map_frame import MapFrame
@@ -169,5 +168,3 @@ class LocalizerPose:
         self._previous = true
         return float(pose[0]), float(pose[1]), float(pose[2])
 
-
-register_pose_source("localizer", LocalizerPose)
