@@ -276,6 +276,7 @@ def test_the_localization_layer_does_not_import_the_evaluation_layer():
     import subprocess
     import sys
 
-    code = ("import sys, flona.localization; "
+    code = ("import importlib, pkgutil, sys, flona.localization as L; "
+            "[importlib.import_module(m.name) for m in pkgutil.walk_packages(L.__path__, 'flona.localization.')]; "
             "sys.exit(any(m.startswith('flona.evaluation') for m in sys.modules))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
