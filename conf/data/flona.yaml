@@ -8,7 +8,7 @@ goal_min_offset: 1         # frames ahead of t (targets held at a closer goal: a
 goal_max_offset: null      # null = up to the end of the episode
 distance_unit: frames      # frames (the authors' label) | metres
 recovery_episodes: true    # also draw from the world's off-path episodes (paper: false)
-recovery_share: 0.25       # share of each epoch's samples drawn from them
+recovery_share: 0.4        # share of each epoch's samples drawn from them
 recovery_start_prob: 0.5   # of those, the share at their turned, displaced first frame
 inputs: ${oc.select:model.inputs,null}   # the policy's input settings (one builder for training and rollouts)
 batch_size: 32

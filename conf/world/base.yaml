@@ -41,6 +41,8 @@ episodes:
   recovery_offset: 0.3       #   up to this many metres sideways,
   recovery_yaw: 90.0         #   turned up to this many degrees away from the path,
   recovery_frames: 48        #   and the expert's way back from there, this many frames long
+  route_recovery_per_episode: 3   # off-path episodes where following the floor plan leads (paper: 0): a pose on
+  route_recovery_look: 0.6        #   the floor-plan route this close before furniture blocks it, the expert's way on
 camera:
   height: 0.85               # metres
   fov: 45.0                  # degrees: the paper's 45; the authors' code renders 90

@@ -28,6 +28,8 @@ class EpisodeConfig:
     recovery_offset: float = 0.3  # metres: lateral displacement from the expert path, up to
     recovery_yaw: float = 90.0  # degrees: heading turned away from the path, up to
     recovery_frames: int = 48  # frames of an off-path episode (its start and the way back to the route)
+    route_recovery_per_episode: int = 0  # off-path episodes per training episode on the floor-plan route (0: paper)
+    route_recovery_look: float = 0.6  # metres: their start lies this close before furniture blocks the route
 
     def __post_init__(self):
         if self.frame_spacing <= 0 or self.heading_offset < 1:
@@ -41,6 +43,9 @@ class EpisodeConfig:
                              f"{self.recovery_offset}, {self.recovery_yaw}")
         if self.recovery_frames < 2:
             raise ValueError(f"world.episodes.recovery_frames must be >= 2, got {self.recovery_frames}")
+        if self.route_recovery_per_episode < 0 or self.route_recovery_look <= 0:
+            raise ValueError(f"world.episodes: route_recovery_per_episode >= 0 and route_recovery_look > 0 required, "
+                             f"got {self.route_recovery_per_episode}, {self.route_recovery_look}")
 
 
 @dataclass
@@ -138,6 +143,21 @@ def sample_episode(rng: np.random.Generator, planner: ExpertPlanner) -> Episode:
                        f"with a path between them after {cfg.max_tries} tries")
 
 
+def _recovery_from(planner: ExpertPlanner, expert: Episode, start: np.ndarray,
+                   yaw: float) -> tuple[Episode, int] | None:
+    """The expert's way from (start, yaw) to ``expert``'s goal cut to ``recovery_frames`` frames, and the
+    number of frames of the whole way; None without one."""
+    cfg = planner.cfg
+    episode = planner.episode(start, expert.goal, start_yaw=yaw)
+    if episode is None:
+        return None
+    n = min(cfg.recovery_frames, len(episode.positions))
+    if n < 2:
+        return None
+    return Episode(episode.positions[:n], episode.heading_points[:n], path_length(episode.positions[:n]), yaw), \
+        len(episode.positions)
+
+
 def sample_recovery(rng: np.random.Generator, planner: ExpertPlanner, expert: Episode) -> tuple[Episode, int] | None:
     """An off-path episode: a pose beside ``expert``'s path (up to ``recovery_offset`` metres sideways,
     the heading turned up to ``recovery_yaw`` degrees away from the path) and the expert's way from there
@@ -152,12 +172,37 @@ def sample_recovery(rng: np.random.Generator, planner: ExpertPlanner, expert: Ep
         if not planner.grid.is_free(start):
             continue
         yaw = float(yaws[i] + np.radians(rng.uniform(-cfg.recovery_yaw, cfg.recovery_yaw)))
-        episode = planner.episode(start, expert.goal, start_yaw=yaw)
-        if episode is None:
-            continue
-        n = min(cfg.recovery_frames, len(episode.positions))
-        if n < 2:
-            continue
-        cut = Episode(episode.positions[:n], episode.heading_points[:n], path_length(episode.positions[:n]), yaw)
-        return cut, len(episode.positions)
+        if (drawn := _recovery_from(planner, expert, start, yaw)) is not None:
+            return drawn
+    return None
+
+
+def sample_route_recovery(rng: np.random.Generator, planner: ExpertPlanner, expert: Episode,
+                          floor_routes: RouteGrid) -> tuple[Episode, int] | None:
+    """An off-path episode where a driver that follows the floor plan goes: a pose on the floor-plan
+    route (``floor_routes``, walls only) of ``expert``'s start and goal, at most ``route_recovery_look``
+    metres before furniture blocks that route (anywhere on it when nothing does), heading along it up
+    to ``recovery_yaw`` / 2 degrees off; then the expert's way from there (``sample_recovery``)."""
+    cfg = planner.cfg
+    route = floor_routes.route(expert.start, expert.goal)
+    if route is None:
+        return None
+    points = resample(route, cfg.frame_spacing)
+    if len(points) <= cfg.heading_offset:
+        return None
+    free = planner.grid.is_free(points)
+    look = max(1, int(round(cfg.route_recovery_look / cfg.frame_spacing)))
+    # free points followed within `look` frames by a blocked one: a route follower is about to bump
+    blocked_ahead = np.array([not free[i + 1:i + 1 + look].all() for i in range(len(points))])
+    candidates = np.flatnonzero(free & blocked_ahead)
+    if len(candidates) == 0:
+        candidates = np.flatnonzero(free)
+    if len(candidates) == 0:
+        return None
+    for _ in range(5):
+        i = int(rng.choice(candidates))
+        ahead = points[min(i + cfg.heading_offset, len(points) - 1)] - points[i]
+        yaw = float(np.arctan2(ahead[1], ahead[0]) + np.radians(rng.uniform(-0.5, 0.5) * cfg.recovery_yaw))
+        if (drawn := _recovery_from(planner, expert, points[i], yaw)) is not None:
+            return drawn
     return None

@@ -18,10 +18,11 @@ from tqdm import tqdm
 
 from flona.config import to_dataclass
 from flona.data import layout as L
-from flona.data.episodes import EpisodeConfig, ExpertPlanner, sample_episode, sample_recovery
+from flona.data.episodes import EpisodeConfig, ExpertPlanner, sample_episode, sample_recovery, sample_route_recovery
 from flona.data.writer import SceneWriter, is_complete, write_floor_shapes
 from flona.errors import ConfigError
 from flona.io import atomic_write_json
+from flona.planning.route import RouteGrid
 from flona.scenes import SIZE_CLASSES, FurnitureConfig, LayoutConfig, floor_plan, generate_scene, map_frame_for
 from flona.scenes import traversability_map
 from flona.sim.camera import CameraConfig
@@ -115,6 +116,14 @@ def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, r
             for _ in range(spec.episodes.recovery_per_episode):
                 if (drawn := sample_recovery(recovery_rng, planner, expert)) is not None:
                     recovery.append((drawn, expert))
+        e = spec.episodes
+        if e.route_recovery_per_episode:  # the floor-plan route as the route cue builds it (walls only)
+            floor_routes = RouteGrid(plan, frame, e.robot_radius, e.planning_cell, e.clearance, e.clearance_weight)
+            route_rng = np.random.default_rng([task.seed, 3])
+            for expert in experts:
+                for _ in range(e.route_recovery_per_episode):
+                    if (drawn := sample_route_recovery(route_rng, planner, expert, floor_routes)) is not None:
+                        recovery.append((drawn, expert))
     with SimWorld(spec.camera) as world:
         world.load_scene(scene)
         for k, episode in enumerate(experts + [r for (r, _), _ in recovery]):
