@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from flona.data.episodes import EpisodeConfig, ExpertPlanner, heading_points, sample_episode, sample_recovery
+from flona.data.episodes import (EpisodeConfig, ExpertPlanner, heading_points, sample_episode, sample_recovery,
+                                 sample_route_recovery)
 from flona.planning.grid import free_space
 from flona.scenes import generate_scene, map_frame_for, traversability_map
 
@@ -108,6 +109,35 @@ def test_recovery_episode_starts_off_path_and_follows_the_expert_planner(scene_m
     assert turned >= 2
 
 
+def test_route_recovery_starts_on_the_floor_plan_route_before_the_furniture_that_blocks_it():
+    """A 6 m x 3 m room (2 cm/px) with a 0.8 m box in its middle that only the traversability map shows:
+    the floor-plan route runs straight through the box, the expert goes around it."""
+    from flona.map_frame import MapFrame
+    from flona.planning.paths import resample
+    from flona.planning.route import RouteGrid
+
+    frame = MapFrame(150, 300, 0.02)
+    plan = np.full((150, 300), 255, np.uint8)
+    plan[:5], plan[-5:], plan[:, :5], plan[:, -5:] = 0, 0, 0, 0
+    trav = plan.copy()
+    trav[55:95, 130:170] = 0  # the box: x, y in [-0.4, 0.4] m
+    cfg = EpisodeConfig(clearance=0.1, route_recovery_per_episode=1, route_recovery_look=0.6, recovery_yaw=60.0)
+    planner = ExpertPlanner(trav, frame, cfg)
+    floor = RouteGrid(plan, frame, cfg.robot_radius, cfg.planning_cell, cfg.clearance)
+    expert = planner.episode(np.array([-2.5, 0.0]), np.array([2.5, 0.0]))
+    assert expert is not None and np.abs(expert.positions[:, 1]).max() > 0.5  # around the box
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        rec, whole = sample_route_recovery(rng, planner, expert, floor)
+        start = rec.positions[0]
+        # on the floor-plan route (y = 0), free, and at most look + robot radius before the box (x = -0.4)
+        assert abs(start[1]) < 0.03 and planner.grid.is_free(start)
+        assert -0.4 - cfg.robot_radius - cfg.route_recovery_look - 0.05 <= start[0] < -0.4 - cfg.robot_radius
+        path = resample(planner.path(start, expert.goal), cfg.frame_spacing)  # labelled by the expert planner
+        assert np.allclose(rec.positions, path[:len(rec.positions)]) and whole == len(path)
+        assert abs(np.degrees(rec.start_yaw)) <= cfg.recovery_yaw / 2 + 1e-6
+
+
 def test_bad_recovery_and_clearance_values_name_the_key():
     with pytest.raises(ValueError, match="clearance"):
         EpisodeConfig(clearance=-0.1)
@@ -115,3 +145,5 @@ def test_bad_recovery_and_clearance_values_name_the_key():
         EpisodeConfig(recovery_yaw=270.0)
     with pytest.raises(ValueError, match="recovery_frames"):
         EpisodeConfig(recovery_frames=1)
+    with pytest.raises(ValueError, match="route_recovery_look"):
+        EpisodeConfig(route_recovery_look=0.0)
