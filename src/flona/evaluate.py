@@ -35,7 +35,8 @@ def make_agent(cfg: DictConfig):
     return FloDiffAgent(policy, context_size=policy.hparams.context_size, image_size=policy.hparams.image_size,
                         num_samples=int(ev.num_samples), device=ev.device,
                         policy_batch_size=int(ev.policy_batch_size),
-                        restart_after_turn=bool(ev.restart_context_after_turn))
+                        restart_after_turn=bool(ev.restart_context_after_turn),
+                        bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight))
 
 
 def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
@@ -43,7 +44,7 @@ def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
     record = {"experiment": cfg.experiment, "agent": cfg.agent, "ckpt_path": cfg.ckpt_path,
               "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
               **{k: cfg.evaluation[k] for k in ("num_samples", "policy_batch_size", "restart_context_after_turn",
-                                                 "sampler", "diffusion_steps")}}
+                                                 "sampler", "diffusion_steps", "bump_radius", "bump_weight")}}
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):

@@ -89,10 +89,12 @@ class PolicyInputs:
         return self._routes[scene]
 
     def route(self, scene: str, plan: np.ndarray, frame: MapFrame, position: np.ndarray, yaw: float,
-              goal: np.ndarray) -> np.ndarray:
-        """(R, 2) float32 robot-frame route cue (see the module docstring)."""
+              goal: np.ndarray, grid: RouteGrid | None = None) -> np.ndarray:
+        """(R, 2) float32 robot-frame route cue (see the module docstring), on ``grid`` if given (the
+        scene's ``route_grid`` avoiding what an agent met on the way) else on the scene's ``route_grid``."""
         c = self.cfg
-        path = self.route_grid(scene, plan, frame).route(position, goal, smooth=False)
+        grid = self.route_grid(scene, plan, frame) if grid is None else grid
+        path = grid.route(position, goal, smooth=False)
         ahead = route_ahead(path, c.route_points, c.route_spacing)
         return (to_robot_frame(ahead, position, yaw) / (c.route_points * c.route_spacing)).astype(np.float32)
 
@@ -104,8 +106,9 @@ class PolicyInputs:
         return {"obs_images": frames, **self.without_frames(scene, plan, frame, position, yaw, goal, heading_point)}
 
     def without_frames(self, scene: str, plan: np.ndarray, frame: MapFrame, position: np.ndarray, yaw: float,
-                       goal: np.ndarray, heading_point: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Every input key but ``obs_images`` (arguments as ``__call__``)."""
+                       goal: np.ndarray, heading_point: np.ndarray | None = None,
+                       route_grid: RouteGrid | None = None) -> dict[str, np.ndarray]:
+        """Every input key but ``obs_images`` (arguments as ``__call__``; ``route_grid`` as ``route``'s ``grid``)."""
         position, goal = np.asarray(position, np.float64), np.asarray(goal, np.float64)
         if heading_point is None:
             heading_point = position + self.cfg.look_ahead * np.array([math.cos(yaw), math.sin(yaw)])
@@ -115,5 +118,5 @@ class PolicyInputs:
         if self.cfg.condition == "relative":
             out["goal_vector"] = goal_vector(position, yaw, goal)
             if self.cfg.uses_route:
-                out["route"] = self.route(scene, plan, frame, position, yaw, goal)
+                out["route"] = self.route(scene, plan, frame, position, yaw, goal, route_grid)
         return out

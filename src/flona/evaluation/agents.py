@@ -17,6 +17,7 @@ from flona.data.inputs import InputConfig, PolicyInputs
 from flona.evaluation.rollout import Observation
 from flona.planning.grid import PlanningGrid, free_space
 from flona.planning.paths import plan_path, resample
+from flona.planning.route import RouteGrid
 
 
 class Agent(Protocol):
@@ -123,6 +124,12 @@ class FloDiffAgent:
     With ``restart_after_turn`` the context starts anew after a recovery turn, as the off-path training
     samples start at their turned pose.
 
+    Bump memory (``bump_radius`` > 0, route-cue policies only): where the robot bumped (``route_radius``
+    ahead along the blocked step, ``Observation.bump_bearing``) the episode's route grid costs
+    ``1 + bump_weight`` times more within ``bump_radius`` metres, so the route cue, and a route prior,
+    go around what the floor plan does not show once the robot has met it (the camera looks ahead only:
+    after the recovery turn the obstacle is behind it).
+
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
     and the policy always runs on batches of exactly ``policy_batch_size`` rows: the plans on observations
     (the last batch padded with copies of the last observation) and the encoders on the new frames (the
@@ -137,18 +144,23 @@ class FloDiffAgent:
 
     def __init__(self, policy, context_size: int = 3, image_size: int = 96, num_samples: int = 30,
                  device: torch.device | str | None = None, policy_batch_size: int = 16,
-                 restart_after_turn: bool = True):
+                 restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0):
         if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
                              f"{policy_batch_size}")
+        if bump_radius < 0 or bump_weight < 0:
+            raise ValueError(f"evaluation.bump_radius and evaluation.bump_weight must be >= 0, "
+                             f"got {bump_radius}, {bump_weight}")
         self.policy, self.context_size, self.image_size = policy, context_size, image_size
         self.num_samples, self.policy_batch_size = num_samples, policy_batch_size
         self.restart_after_turn = restart_after_turn
+        self.bump_radius, self.bump_weight = float(bump_radius), float(bump_weight)
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
         self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames
         self._plan_tokens: dict[str, torch.Tensor] = {}  # scene -> (d_model,) floor-plan token
+        self._bumps: dict[int, tuple[list[np.ndarray], RouteGrid]] = {}  # episode -> bumps, grid avoiding them
 
     def _device(self) -> torch.device:
         if self.device is not None:
@@ -186,6 +198,20 @@ class FloDiffAgent:
             rows.append(torch.stack([kept[0]] * (self.context_size + 1 - len(kept)) + kept))
         return torch.stack(rows), np.stack([frames[i] for i in current])
 
+    def _route_grid(self, obs: Observation) -> RouteGrid | None:
+        """The episode's route grid avoiding its bumps (None: the scene's, no bump memory or none yet)."""
+        if obs.new_episode:
+            self._bumps.pop(obs.key, None)
+        if not (self.bump_radius > 0 and self.inputs.cfg.uses_route):
+            return None
+        if obs.turned and obs.bump_bearing is not None:
+            bearing = obs.yaw + obs.bump_bearing
+            bumps = self._bumps[obs.key][0] if obs.key in self._bumps else []
+            bumps.append(obs.position + self.inputs.cfg.route_radius * np.array([np.cos(bearing), np.sin(bearing)]))
+            grid = self.inputs.route_grid(obs.scene, obs.floor_plan, obs.map_frame)
+            self._bumps[obs.key] = (bumps, grid.avoiding(np.array(bumps), self.bump_radius, self.bump_weight))
+        return self._bumps[obs.key][1] if obs.key in self._bumps else None
+
     def _scene_plan_token(self, scene: str, floor_plan: np.ndarray) -> torch.Tensor:
         if scene not in self._plan_tokens:
             plan = torch.from_numpy(self.inputs.floor_plan(scene, floor_plan))[None].to(self._device())
@@ -197,7 +223,8 @@ class FloDiffAgent:
         masks the floor plan, ``plan_token`` (n, d_model) on the policy's device; the other keys of
         ``flona.data.inputs`` but the images on the CPU. Encodes the new frames (and keeps their tokens)."""
         obs_tokens, current = self._frame_tokens(observations)
-        rows = [self.inputs.without_frames(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal)
+        rows = [self.inputs.without_frames(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal,
+                                           route_grid=self._route_grid(o))
                 for o in observations]
         out = {key: torch.from_numpy(np.stack([r[key] for r in rows])) for key in rows[0] if key != "floor_plan"}
         out["obs_tokens"] = obs_tokens
@@ -243,3 +270,4 @@ class FloDiffAgent:
 
     def forget(self, key: int) -> None:
         self._tokens.pop(key, None)
+        self._bumps.pop(key, None)

@@ -127,6 +127,7 @@ class EpisodeRun:
         self.end_reason: str | None = None
         self.passed: list[tuple[float, float, float]] = []  # poses at the waypoints of the last plan
         self.turned = False  # the last plan ended in a recovery turn
+        self.bump_bearing: float | None = None  # then: the blocked step's direction from the heading now (rad)
         self._log(0)
         if self.distance < protocol.stop_distance:
             self.end_reason = "reached"
@@ -160,13 +161,15 @@ class EpisodeRun:
         d = plan[: self.protocol.executed_steps] - (ex, ey)
         targets = np.stack([self.x + c * d[:, 0] - s * d[:, 1], self.y + s * d[:, 0] + c * d[:, 1]], -1)
         self.plans += 1
-        self.passed, self.turned = [], False
+        self.passed, self.turned, self.bump_bearing = [], False, None
         walked = self.path_length
         for target in targets:
             blocked_step = self._walk_to(target)
             if blocked_step is not None:
+                blocked_yaw = self.yaw
                 self._recover(blocked_step)
                 self.turned = True
+                self.bump_bearing = math.remainder(blocked_yaw - self.yaw, 2 * math.pi)
             if self.done or blocked_step is not None:
                 break
             self.passed.append(self.pose)

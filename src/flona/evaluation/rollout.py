@@ -79,6 +79,8 @@ class Observation:
     seed: int = 0  # seeds the agent's random draws for this plan (``episode.plan_seed``: run seed, episode,
     #                plan index), so a plan does not depend on the rest of the batch
     turned: bool = False  # the last plan ended in a recovery turn (the recent frames look the old way)
+    bump_bearing: float | None = None  # then: where the blocked step went, radians from the heading now
+    #                                    (what a bumper and the turn's odometry tell a robot)
 
 
 class SimBackend:
@@ -127,7 +129,7 @@ class SimBackend:
             image = world.render(*run.pose)
             recent = [world.render(*pose) for pose in run.passed[-context:]] if context else []
         return {"slot": slot, "result": None, "pose": run.pose, "plans": run.plans, "image": image,
-                "recent": recent, "turned": run.turned}
+                "recent": recent, "turned": run.turned, "bump_bearing": run.bump_bearing}
 
     def start(self, slot: int, spec: EpisodeSpec, render: bool, context: int) -> dict:
         rng = np.random.default_rng(episode_seed(self.seed, spec, "turns"))
@@ -303,7 +305,8 @@ def run_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scenes: Ma
                 observations.append(Observation(slots[slot], slot in new, spec.scene, assets.floor_plan,
                                                 assets.frame, view["image"], view["recent"],
                                                 np.array(est[:2]), float(est[2]), np.array(spec.goal),
-                                                plan_seed(seed, spec, view["plans"]), view["turned"]))
+                                                plan_seed(seed, spec, view["plans"]), view["turned"],
+                                                view["bump_bearing"]))
             plans = agent.plan(observations)
             if len(plans) != len(observations):
                 raise ValueError(f"the agent returned {len(plans)} plans for {len(observations)} observations")

@@ -10,6 +10,8 @@ start: a few milliseconds for a 12 m x 10 m map at 5 cm cells, cheap enough for 
 
 from __future__ import annotations
 
+import copy
+
 import cv2
 import numpy as np
 import scipy.sparse as sp
@@ -40,9 +42,9 @@ class RouteGrid:
         # metres from each free cell to the nearest cell outside the free space (the radius already taken off)
         spare = cv2.distanceTransform(np.pad(free, 1).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         spare = (spare[1:-1, 1:-1] - 0.5) * self.grid.cell
-        penalty = (clearance_weight * np.clip(1.0 - spare / clearance, 0.0, 1.0) if clearance > 0
-                   else np.zeros_like(spare))
-        self.graph = self._graph(free, penalty)
+        self.penalty = (clearance_weight * np.clip(1.0 - spare / clearance, 0.0, 1.0) if clearance > 0
+                        else np.zeros_like(spare))
+        self.graph = self._graph(free, self.penalty)
         # regions as the graph connects them (no corner cutting): 0 off the free space, 1.. per region
         _, region = connected_components(self.graph, directed=False)
         self.labels = np.zeros(free.shape, np.int64)
@@ -66,6 +68,20 @@ class RouteGrid:
             weights.append(length * (1.0 + 0.5 * (penalty[a] + penalty[b])))
         n = len(self.cells)
         return sp.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+
+    def avoiding(self, points: np.ndarray, radius: float, weight: float) -> "RouteGrid":
+        """A copy whose cells within ``radius`` metres of ``points`` ((K, 2) metres: obstacles met on the way,
+        such as where the robot bumped) cost ``1 + weight`` times more, so routes go around them where there
+        is another way and still through them where there is none (the regions stay the same)."""
+        points = np.asarray(points, float).reshape(-1, 2)
+        out = copy.copy(self)
+        if len(points):
+            centers = self.grid.cell_centers(self.cells)
+            near = (np.linalg.norm(centers[:, None] - points[None], axis=-1) < radius).any(axis=1)
+            extra = np.zeros(self.grid.free.shape)
+            extra[tuple(self.cells[near].T)] = weight
+            out.graph = self._graph(self.grid.free, self.penalty + extra)
+        return out
 
     def _clip(self, xy: np.ndarray) -> tuple[int, int]:
         rows, cols = self.grid.frame.world_to_index(np.asarray(xy, float))
