@@ -12,7 +12,7 @@ defaults:
 
 experiment: custom
 task: policy              # policy | localizer | none
-agent: flodiff            # flodiff | loc_astar
+agent: flodiff            # flodiff | loc_astar | route
 seed: 0
 run_dir: null             # filled with the Hydra run dir
 ckpt_path: null           # the FloDiff (or localizer) checkpoint to evaluate
@@ -25,7 +25,8 @@ evaluation:
   batch_size: 16          # episodes advanced in lockstep: one batched policy call per round
   workers: 0              # simulation worker processes (0: in this process)
   restart_context_after_turn: true   # the policy's frame history starts anew after a recovery turn (as off-path samples)
-  bump_radius: 0.0        # > 0: the route cue avoids, within this many metres, where the robot bumped (0: off)
+  bump_radius: 0.3        # > 0: the route cue avoids, within this many metres, where the robot bumped (0: off,
+  #                         the paper's agent); route-cue agents only (FloDiff with the route cue, agent=route)
   bump_weight: 50.0       #   at 1 + this many times the cost per metre (still through where there is no other way)
   num_samples: 8          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default)
   policy_batch_size: 16   # the policy always runs on exactly this many observations (padded): its float

@@ -264,3 +264,40 @@ def test_with_a_prior_the_policy_learns_and_samples_the_residual(monkeypatch):
 def test_bad_action_priors_name_the_key(overrides, match):
     with pytest.raises(ValueError, match=match):
         tiny_policy(**overrides)
+
+
+def _observation(plan, frame, position, yaw, goal, **kw):
+    return Observation(key=0, new_episode=kw.pop("new_episode", False), scene="A_0", floor_plan=plan,
+                       map_frame=frame, image=None, recent_frames=[], position=np.asarray(position, float),
+                       yaw=yaw, goal=np.asarray(goal, float), **kw)
+
+
+def test_bump_memory_sends_the_route_around_where_the_robot_bumped(two_rooms):
+    """In the left room, 3 m straight to the goal; after a bump straight ahead the route cue bends round it."""
+    from flona.evaluation.agents import BumpMemory, RouteAgent
+
+    plan, frame = two_rooms
+    inputs = PolicyInputs(RELATIVE, image_size=32)
+    memory = BumpMemory(inputs, radius=0.3, weight=50.0)
+    start, goal = np.array([-2.6, -1.0]), np.array([-0.4, -1.0])
+    first = _observation(plan, frame, start, 0.0, goal, new_episode=True)
+    assert memory.route_grid(first) is None  # no bump yet: the scene's grid
+    straight = inputs.route("A_0", plan, frame, start, 0.0, goal)
+    np.testing.assert_allclose(straight[:, 1], 0.0, atol=0.02)
+    # blocked going +x, then turned 90 deg clockwise (yaw +90): the bump lies 90 deg to the right of the heading
+    bumped = _observation(plan, frame, start, math.pi / 2, goal, turned=True, bump_bearing=-math.pi / 2)
+    grid = memory.route_grid(bumped)
+    np.testing.assert_allclose(memory.bumps(0), [start + [0.18, 0.0]], atol=1e-9)
+    around = inputs.route("A_0", plan, frame, start, 0.0, goal, grid) * 2.0  # robot frame, metres, yaw 0
+    assert np.abs(around[:4, 1]).max() > 0.25  # it leaves the straight line to pass the bump
+    assert np.linalg.norm(inputs.route("A_0", plan, frame, start, 0.0, goal) - straight) == 0  # the scene's kept
+    memory.route_grid(_observation(plan, frame, start, 0.0, goal, new_episode=True))
+    assert memory.bumps(0) == []  # a new episode starts with none
+    # the route follower drives exactly that cue, 0.045 m steps
+    agent = RouteAgent(RELATIVE, horizon=8, spacing=0.045, bump_radius=0.3)
+    (steps,) = agent.plan([first])
+    np.testing.assert_allclose(steps, start + np.stack([0.045 * np.arange(1, 9), np.zeros(8)], -1), atol=0.03)  # cell centres
+    with pytest.raises(ValueError, match="bump_radius"):
+        BumpMemory(inputs, radius=-1.0)
+    with pytest.raises(ValueError, match="route cue"):
+        RouteAgent(InputConfig(condition="absolute"))

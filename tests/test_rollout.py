@@ -90,6 +90,10 @@ def test_turns_are_clockwise_on_the_floor_plan_under_the_paper_protocol():
     assert yaws == pytest.approx([45.0, 90.0]) and turns[:, 4].tolist() == [1, 0]
     # yaw increasing: from +x (right on the map image) towards +y (down on it), i.e. clockwise there
     assert turns[-1, 3] > turns[-1, 1] and not run.done and run.yaw == pytest.approx(math.pi / 2)
+    # the bumper's reading: the blocked step went 90 deg to the right of the heading now
+    assert run.turned and run.bump_bearing == pytest.approx(-math.pi / 2)
+    run.execute(np.array([[run.x - 0.045, run.y]]), run.pose)  # a free plan (away from the wall) forgets it
+    assert not run.turned and run.bump_bearing is None
 
 
 def test_random_turns_use_the_episode_rng():

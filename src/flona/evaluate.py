@@ -16,17 +16,23 @@ from flona.runs import build_loggers, ensure_world, log_images, resolve_run_dir,
 
 
 def make_agent(cfg: DictConfig):
-    """The agent of ``cfg.agent``: Loc-A* (no checkpoint) or FloDiff (``ckpt_path`` required, of the experiment's
+    """The agent of ``cfg.agent``: Loc-A* or the route follower (no checkpoint) or FloDiff (``ckpt_path`` required, of the experiment's
     ``model.variant``)."""
-    from flona.evaluation.agents import FloDiffAgent, LocAStarAgent
+    from flona.data.inputs import InputConfig
+    from flona.evaluation.agents import FloDiffAgent, LocAStarAgent, RouteAgent
 
     ev = cfg.evaluation
     if cfg.agent == "loc_astar":
         with config_errors("evaluation.loc_astar"):
             return LocAStarAgent(**OmegaConf.to_container(ev.loc_astar), horizon=int(cfg.data.horizon),
                                  spacing=float(cfg.model.get("normalizer", {}).get("spacing", 0.045)))
+    if cfg.agent == "route":
+        with config_errors("model.inputs"):
+            inputs = to_dataclass(InputConfig, OmegaConf.to_container(cfg.model.inputs, resolve=True), "model.inputs")
+        return RouteAgent(inputs, horizon=int(cfg.data.horizon), spacing=float(cfg.model.normalizer.spacing),
+                          bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight))
     if cfg.agent != "flodiff":
-        raise ConfigError(f"agent must be 'flodiff' or 'loc_astar', got {cfg.agent!r}")
+        raise ConfigError(f"agent must be 'flodiff', 'loc_astar' or 'route', got {cfg.agent!r}")
     read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))
     from flona.policies import FloDiffPolicy
 

@@ -108,6 +108,79 @@ class LocAStarAgent:
         pass
 
 
+class BumpMemory:
+    """Where each episode's robot bumped, and a route grid that avoids those places.
+
+    A bump is placed ``route_radius`` ahead of the robot along the blocked step
+    (``Observation.bump_bearing``); within ``radius`` metres of it the episode's route grid costs
+    ``1 + weight`` times more, so the route cue (and a route prior) goes around what the floor plan does
+    not show once the robot has met it: the camera looks ahead only, and after the recovery turn the
+    obstacle is behind it. ``radius`` 0 (or a policy without the route cue) turns it off.
+    """
+
+    def __init__(self, inputs: PolicyInputs, radius: float = 0.0, weight: float = 50.0):
+        if radius < 0 or weight < 0:
+            raise ValueError(f"evaluation.bump_radius and evaluation.bump_weight must be >= 0, got {radius}, {weight}")
+        self.inputs, self.radius, self.weight = inputs, float(radius), float(weight)
+        self._episodes: dict[int, tuple[list[np.ndarray], RouteGrid]] = {}  # episode -> bumps, grid avoiding them
+
+    def route_grid(self, obs: Observation) -> RouteGrid | None:
+        """The grid of ``obs``'s episode, after noting its bump if it has one; None: the scene's own."""
+        if obs.new_episode:
+            self.forget(obs.key)
+        if not (self.radius > 0 and self.inputs.cfg.uses_route):
+            return None
+        if obs.turned and obs.bump_bearing is not None:
+            bearing = obs.yaw + obs.bump_bearing
+            bumps = self._episodes[obs.key][0] if obs.key in self._episodes else []
+            bumps.append(obs.position + self.inputs.cfg.route_radius * np.array([np.cos(bearing), np.sin(bearing)]))
+            grid = self.inputs.route_grid(obs.scene, obs.floor_plan, obs.map_frame)
+            self._episodes[obs.key] = (bumps, grid.avoiding(np.array(bumps), self.radius, self.weight))
+        return self._episodes[obs.key][1] if obs.key in self._episodes else None
+
+    def bumps(self, key: int) -> list[np.ndarray]:
+        return self._episodes[key][0] if key in self._episodes else []
+
+    def forget(self, key: int) -> None:
+        self._episodes.pop(key, None)
+
+
+class RouteAgent:
+    """The route cue driven as it is, with no network: ``horizon`` steps of ``spacing`` metres along the
+    floor-plan route that the policies' route cue is built from (``PolicyInputs``, the same settings),
+    with the same bump memory. It is what a route-prior policy does with a zero residual, so it tells
+    what the learned part adds; unlike Loc-A* its route keeps ``route_clearance`` from walls."""
+
+    context_size = 0
+    uses_images = False
+
+    def __init__(self, inputs: InputConfig, horizon: int = 32, spacing: float = 0.045, bump_radius: float = 0.0,
+                 bump_weight: float = 50.0):
+        if not inputs.uses_route:
+            raise ValueError("RouteAgent needs the route cue: model.inputs.condition=relative, route_points > 0")
+        if horizon < 1 or spacing <= 0:
+            raise ValueError(f"RouteAgent: horizon >= 1 and spacing > 0 required, got {horizon}, {spacing}")
+        self.inputs = PolicyInputs(inputs, image_size=16)
+        self.horizon, self.spacing = horizon, spacing
+        self.bumps = BumpMemory(self.inputs, bump_radius, bump_weight)
+
+    def plan(self, observations: list[Observation]) -> list[np.ndarray]:
+        from flona.policies.priors import rotate, route_reference
+
+        c, plans = self.inputs.cfg, []
+        for o in observations:
+            cue = self.inputs.route(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal,
+                                    self.bumps.route_grid(o))
+            local = route_reference(torch.from_numpy(cue)[None].double(), c.route_points * c.route_spacing,
+                                    self.horizon, self.spacing)
+            world = rotate(local, torch.tensor([o.yaw], dtype=torch.float64))[0].numpy() + o.position
+            plans.append(world)
+        return plans
+
+    def forget(self, key: int) -> None:
+        self.bumps.forget(key)
+
+
 class FloDiffAgent:
     """A FloDiff policy as an agent: builds the policy's inputs with the same ``PolicyInputs`` as its
     training samples (settings from the checkpoint, ``policy.inputs_cfg``), calls
@@ -124,11 +197,7 @@ class FloDiffAgent:
     With ``restart_after_turn`` the context starts anew after a recovery turn, as the off-path training
     samples start at their turned pose.
 
-    Bump memory (``bump_radius`` > 0, route-cue policies only): where the robot bumped (``route_radius``
-    ahead along the blocked step, ``Observation.bump_bearing``) the episode's route grid costs
-    ``1 + bump_weight`` times more within ``bump_radius`` metres, so the route cue, and a route prior,
-    go around what the floor plan does not show once the robot has met it (the camera looks ahead only:
-    after the recovery turn the obstacle is behind it).
+    ``bump_radius`` > 0 gives route-cue policies a ``BumpMemory``.
 
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
     and the policy always runs on batches of exactly ``policy_batch_size`` rows: the plans on observations
@@ -149,18 +218,14 @@ class FloDiffAgent:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
                              f"{policy_batch_size}")
-        if bump_radius < 0 or bump_weight < 0:
-            raise ValueError(f"evaluation.bump_radius and evaluation.bump_weight must be >= 0, "
-                             f"got {bump_radius}, {bump_weight}")
         self.policy, self.context_size, self.image_size = policy, context_size, image_size
         self.num_samples, self.policy_batch_size = num_samples, policy_batch_size
         self.restart_after_turn = restart_after_turn
-        self.bump_radius, self.bump_weight = float(bump_radius), float(bump_weight)
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
+        self.bumps = BumpMemory(self.inputs, bump_radius, bump_weight)
         self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames
         self._plan_tokens: dict[str, torch.Tensor] = {}  # scene -> (d_model,) floor-plan token
-        self._bumps: dict[int, tuple[list[np.ndarray], RouteGrid]] = {}  # episode -> bumps, grid avoiding them
 
     def _device(self) -> torch.device:
         if self.device is not None:
@@ -198,20 +263,6 @@ class FloDiffAgent:
             rows.append(torch.stack([kept[0]] * (self.context_size + 1 - len(kept)) + kept))
         return torch.stack(rows), np.stack([frames[i] for i in current])
 
-    def _route_grid(self, obs: Observation) -> RouteGrid | None:
-        """The episode's route grid avoiding its bumps (None: the scene's, no bump memory or none yet)."""
-        if obs.new_episode:
-            self._bumps.pop(obs.key, None)
-        if not (self.bump_radius > 0 and self.inputs.cfg.uses_route):
-            return None
-        if obs.turned and obs.bump_bearing is not None:
-            bearing = obs.yaw + obs.bump_bearing
-            bumps = self._bumps[obs.key][0] if obs.key in self._bumps else []
-            bumps.append(obs.position + self.inputs.cfg.route_radius * np.array([np.cos(bearing), np.sin(bearing)]))
-            grid = self.inputs.route_grid(obs.scene, obs.floor_plan, obs.map_frame)
-            self._bumps[obs.key] = (bumps, grid.avoiding(np.array(bumps), self.bump_radius, self.bump_weight))
-        return self._bumps[obs.key][1] if obs.key in self._bumps else None
-
     def _scene_plan_token(self, scene: str, floor_plan: np.ndarray) -> torch.Tensor:
         if scene not in self._plan_tokens:
             plan = torch.from_numpy(self.inputs.floor_plan(scene, floor_plan))[None].to(self._device())
@@ -224,7 +275,7 @@ class FloDiffAgent:
         ``flona.data.inputs`` but the images on the CPU. Encodes the new frames (and keeps their tokens)."""
         obs_tokens, current = self._frame_tokens(observations)
         rows = [self.inputs.without_frames(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal,
-                                           route_grid=self._route_grid(o))
+                                           route_grid=self.bumps.route_grid(o))
                 for o in observations]
         out = {key: torch.from_numpy(np.stack([r[key] for r in rows])) for key in rows[0] if key != "floor_plan"}
         out["obs_tokens"] = obs_tokens
@@ -270,4 +321,4 @@ class FloDiffAgent:
 
     def forget(self, key: int) -> None:
         self._tokens.pop(key, None)
-        self._bumps.pop(key, None)
+        self.bumps.forget(key)
