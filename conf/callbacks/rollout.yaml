@@ -10,6 +10,8 @@ rollout:
   num_samples: 4           # diffusion samples averaged per plan
   batch_size: 8
   policy_batch_size: 8     # the policy's fixed batch shape (see evaluation.policy_batch_size)
+  bump_radius: 0.3         # bump memory (see evaluation.bump_radius; 0: off)
+  bump_weight: 50.0
   protocol: ${rollout}
   pose: ${pose}
   plots: 4

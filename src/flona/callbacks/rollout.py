@@ -23,7 +23,8 @@ class RolloutEvaluation(L.Callback):
 
     def __init__(self, root: str, out_dir: str, every_n_epochs: int = 5, max_episodes: int = 8,
                  num_samples: int = 4, batch_size: int = 8, protocol: DictConfig | dict | None = None,
-                 pose: DictConfig | dict | None = None, plots: int = 4, seed: int = 0, policy_batch_size: int = 8):
+                 pose: DictConfig | dict | None = None, plots: int = 4, seed: int = 0, policy_batch_size: int = 8,
+                 bump_radius: float = 0.3, bump_weight: float = 50.0):
         if every_n_epochs < 1 or max_episodes < 1:
             raise ValueError("RolloutEvaluation: every_n_epochs and max_episodes must be >= 1")
         self.root, self.out_dir, self.every_n_epochs = root, Path(out_dir), every_n_epochs
@@ -31,6 +32,7 @@ class RolloutEvaluation(L.Callback):
         self.protocol_cfg = OmegaConf.create(protocol or {})
         self.pose_cfg = OmegaConf.create(pose or {"name": "gt"})
         self.plots, self.seed, self.policy_batch_size = plots, seed, policy_batch_size
+        self.bump_radius, self.bump_weight = bump_radius, bump_weight
         self._benchmark = None  # the test episodes and their scenes, loaded on the first rollout
 
     def _due(self, trainer: L.Trainer) -> bool:
@@ -49,7 +51,8 @@ class RolloutEvaluation(L.Callback):
         bench = self._benchmark
         agent = FloDiffAgent(pl_module, context_size=pl_module.hparams.context_size,
                              image_size=pl_module.hparams.image_size, num_samples=self.num_samples,
-                             device=pl_module.device, policy_batch_size=self.policy_batch_size)
+                             device=pl_module.device, policy_batch_size=self.policy_batch_size,
+                             bump_radius=self.bump_radius, bump_weight=self.bump_weight)
         run_dir = self.out_dir / f"epoch_{epoch:03d}"
         metrics = evaluate_episodes(agent, make_pose_source(self.pose_cfg), bench.episodes, bench.scenes,
                                     to_dataclass(RolloutProtocol, self.protocol_cfg, "rollout"), run_dir,
