@@ -16,8 +16,8 @@ from flona.runs import build_loggers, ensure_world, log_images, resolve_run_dir,
 
 
 def make_agent(cfg: DictConfig):
-    """The agent of ``cfg.agent``: Loc-A* or the route follower (no checkpoint) or FloDiff (``ckpt_path`` required, of the experiment's
-    ``model.variant``)."""
+    """The agent of ``cfg.agent``: Loc-A* or the route follower (no checkpoint), or FloDiff (``ckpt_path``
+    required, of the experiment's ``model.variant``)."""
     from flona.data.inputs import InputConfig
     from flona.evaluation.agents import FloDiffAgent, LocAStarAgent, RouteAgent
 

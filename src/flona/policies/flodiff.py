@@ -417,8 +417,9 @@ class FloDiffPolicy(L.LightningModule):
 
     # ---------------------------------------------------------------- training
 
-    def _losses(self, net: FloDiffNet, batch: dict, enc: Encoded, generator: torch.Generator | None = None):
-        prior = self.prior(batch)
+    def _losses(self, net: FloDiffNet, batch: dict, enc: Encoded, prior: torch.Tensor | None,
+                generator: torch.Generator | None = None):
+        """Losses of a prepared batch; ``prior`` is ``self.prior(batch)`` (computed once by the caller)."""
         actions = self.normalizer.encode(batch["waypoints"] if prior is None else batch["waypoints"] - prior)
         b = actions.shape[0]
         if generator is None:
@@ -452,7 +453,7 @@ class FloDiffPolicy(L.LightningModule):
         ``generator`` (CPU) draws the diffusion noise and steps reproducibly; None uses the global RNG.
         """
         batch = self._prepare(batch, self._input_keys(training=True))
-        return self._losses(self.net, batch, self._encode(self.net, batch), generator)
+        return self._losses(self.net, batch, self._encode(self.net, batch), self.prior(batch), generator)
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         loss, info = self(batch)
@@ -477,8 +478,9 @@ class FloDiffPolicy(L.LightningModule):
         net = self.inference_net
         generator = torch.Generator().manual_seed(self.val_seed + batch_idx)
         enc = self._encode(net, batch)
-        _, info = self._losses(net, batch, enc, generator)
-        sampled = self._sample(net, enc, self.val_num_samples, generator, self.prior(batch)).mean(dim=1)
+        prior = self.prior(batch)
+        _, info = self._losses(net, batch, enc, prior, generator)
+        sampled = self._sample(net, enc, self.val_num_samples, generator, prior).mean(dim=1)
         expert = batch["waypoints"]  # (B, H, 2) robot frame, as sampled
         spacing = float(self.normalizer.spacing)
         references = {"": sampled,
@@ -486,7 +488,7 @@ class FloDiffPolicy(L.LightningModule):
                                                            self.horizon, spacing),
                       "ahead_": straight_ahead_reference(expert.shape[0], self.horizon, spacing, expert)}
         if "route" in batch:  # following the floor-plan route: what planning on the floor plan does
-            references["route_"] = self._route_reference(batch)
+            references["route_"] = prior if self.action_prior == "route" else self._route_reference(batch)
         metrics = {"diffusion_loss": info["diffusion_loss"], "distance_error": info["distance_error"]}
         if "pose_error" in info:
             metrics["pose_error"] = info["pose_error"]
