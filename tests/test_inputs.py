@@ -162,6 +162,24 @@ def test_fitted_action_range_covers_the_training_steps(micro_world):
     torch.testing.assert_close(policy.normalizer.decode(encoded), waypoints, atol=1e-5, rtol=0)
 
 
+def test_a_quantile_fit_leaves_rare_large_steps_outside_the_range():
+    steps = torch.linspace(-0.5, 0.5, 1000).repeat(2, 1).T.reshape(-1, 1, 2)  # 1000 one-step chunks
+    steps[0] = 20.0                                                          # one outlier step
+    labels = {"waypoints": steps * 0.045}
+    full, trimmed = tiny_policy(normalizer=dict(fit=True)), tiny_policy(normalizer=dict(fit=True, fit_quantile=0.01))
+    full.fit_normalizer(labels)
+    trimmed.fit_normalizer(labels)
+    assert float(full.normalizer.high[0]) > 20.0                       # min to max: the outlier sets the range
+    width = trimmed.normalizer.high - trimmed.normalizer.low
+    torch.testing.assert_close(width, torch.full((2,), 0.98 * 1.2), atol=0.02, rtol=0)  # 1 %..99 %, 10 % margins
+
+
+@pytest.mark.parametrize("value", [-0.1, 0.5])
+def test_a_bad_fit_quantile_names_the_key(value):
+    with pytest.raises(ValueError, match="model.normalizer.fit_quantile"):
+        tiny_policy(normalizer=dict(fit=True, fit_quantile=value))
+
+
 @pytest.mark.parametrize("key, value, match", [
     ("condition", "polar", "model.inputs.condition"), ("route_points", -1, "route_points"),
     ("route_spacing", 0.0, "route_spacing"), ("route_clearance", -0.1, "route_clearance")])

@@ -91,6 +91,7 @@ class NormalizerConfig:
     high: tuple[float, ...] = (5.0, 4.0)
     fit: bool = False            # true: low/high from the training data's steps before training (kept in the checkpoint)
     fit_margin: float = 0.1      # share of the fitted range added on both sides
+    fit_quantile: float = 0.0    # share of the steps left outside the fitted range on each side (0: min to max)
 
 
 SAMPLERS = ("ddpm", "ddim")
@@ -251,6 +252,9 @@ class FloDiffPolicy(L.LightningModule):
             raise ValueError("model.inputs.condition: the naive variant predicts its own pose and conditions on it "
                              "in world coordinates; use model.inputs.condition=absolute")
         self.normalizer_cfg: NormalizerConfig = cfg["normalizer"]
+        if not 0.0 <= self.normalizer_cfg.fit_quantile < 0.5:
+            raise ValueError(f"model.normalizer.fit_quantile must be in [0, 0.5), "
+                             f"got {self.normalizer_cfg.fit_quantile}")
         self.action_prior = action_prior
         self._check_action_prior()
         self.diffusion_cfg: DiffusionConfig = cfg["diffusion"]
@@ -403,14 +407,16 @@ class FloDiffPolicy(L.LightningModule):
     def fit_normalizer(self, labels: dict) -> None:
         """Set the action range from training labels, ``fit_margin`` wider: ``labels["waypoints"]`` (N, H, 2)
         robot-frame metres, with the keys the action prior reads (``training_labels`` of the DataModule);
-        the range is that of the residual to the prior."""
+        the range is that of the residual to the prior, between its ``fit_quantile`` and 1 - ``fit_quantile``
+        quantiles (rare large steps would otherwise squeeze the typical ones into a sliver of [-1, 1])."""
         n = self.normalizer_cfg
         spacing = float(self.normalizer.spacing)
         waypoints = labels["waypoints"].float()
         prior = self.prior({k: v.float() for k, v in labels.items()})
         steps = (waypoints if prior is None else waypoints - prior) / spacing
         deltas = torch.diff(steps, dim=1, prepend=torch.zeros_like(steps[:, :1])).reshape(-1, 2)
-        low, high = deltas.min(dim=0).values, deltas.max(dim=0).values
+        q = torch.tensor([n.fit_quantile, 1.0 - n.fit_quantile])
+        low, high = torch.quantile(deltas, q, dim=0)
         width = (high - low).clamp(min=1e-3)
         self.normalizer.low.copy_(low - n.fit_margin * width)
         self.normalizer.high.copy_(high + n.fit_margin * width)
