@@ -228,6 +228,15 @@ def test_evaluation_with_perfect_depths_tracks_the_sequences(plain_world, tmp_pa
     assert metrics["sequential"]["final"] >= 90
     single, chance = metrics["single_frame"], metrics["random_floor"]
     assert single["recall_1m_30deg"] > 30 and single["recall_1m"] > chance["recall_1m"] + 20
+    # the network here is the oracle, so the oracle rows repeat the network's
+    oracle = metrics["oracle"]
+    for key, value in single.items():
+        assert oracle["single_frame"][key] == pytest.approx(value, abs=5.0), key
+    assert oracle["sequential"]["final"] >= 90
+    curve = metrics["recall_curve"]
+    i = curve["thresholds_m"].index(1.0)
+    assert curve["network"][i] == single["recall_1m"] and curve["random"][i] == chance["recall_1m"]
+    assert all(np.diff(curve["oracle"]) >= 0)
 
 
 @pytest.mark.slow
@@ -251,7 +260,9 @@ def test_evaluate_localizer_on_a_tiny_checkpoint(micro_world, tmp_path):
     assert json.loads((out / "localization_metrics.json").read_text()) == metrics
     table = (out / "localization.md").read_text()
     assert "uniform random pose on the floor" in table and "| 4.7 | 28.6 | 36.6 | 35.1 |" in table
-    assert (out / "localization_sequential.png").read_bytes()[:4] == b"\x89PNG"
+    for figure in ("localization_sequential.png", "localization_recall.png"):
+        assert (out / figure).read_bytes()[:4] == b"\x89PNG"
+    assert "oracle: exact floor-plan depths" in table and len(metrics["oracle"]["sequential"]["success"]) == 12
     again = evaluate_localizer(ckpt, micro_world, tmp_path / "again", frames_per_scene=6, sequence_length=12,
                                num_sequences=2, cache_dir=tmp_path / "tables", seed=0)
     assert again["single_frame"] == metrics["single_frame"] and again["random_floor"] == metrics["random_floor"]

@@ -3,6 +3,10 @@
 - Single-frame recall at 0.1 / 0.5 / 1 m and at 1 m & 30 degrees: ``frames_per_scene`` seeded frames per
   scene, each localized alone on its scene's ray table; the same recall for a pose drawn uniformly over the
   floor (the table's valid cells inside the outer walls, any orientation): the chance level.
+- The error budget: the same matching and filter fed the exact floor-plan depths of each frame's true pose
+  (the oracle). The oracle is what a perfect depth network would reach with this camera, table and filter;
+  the gap from the network to the oracle is the network's, the gap from the oracle to 100 % is matching's
+  and filtering's (and the field of view's).
 - Sequential success at 1 m per step: ``num_sequences`` windows of ``sequence_length`` steps
   (``sequence_stride`` frames apart), drawn uniformly among all such windows of the test trajectories, each
   filtered from a uniform belief with the odometry of the ground-truth poses (F3Loc reports the value
@@ -12,7 +16,8 @@
   steps ended within 1 m, 4 of 4 at 2-frame steps (or at single-frame steps with a temperature of 4 m).
 
 Outputs in ``out_dir``: ``localization_metrics.json``, ``localization.md`` (the table next to F3Loc's
-published numbers, also printed) and ``localization_sequential.png``. The dataset need not be the one the
+published numbers, also printed), ``localization_sequential.png`` (success against the step) and
+``localization_recall.png`` (recall against the distance threshold, network, oracle and random). The dataset need not be the one the
 localizer was trained on (the camera-height study evaluates a 1.7 m localizer on the 0.85 m test scenes).
 """
 
@@ -34,7 +39,7 @@ from flona.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
 from flona.localization.depth import floorplan_depths
 from flona.localization.filter import relative_motion
-from flona.localization.metrics import pose_errors, recall, sequential_success
+from flona.localization.metrics import pose_errors, recall, recall_curve, sequential_success
 from flona.localization.raycast import RayCaster
 from flona.localization.table import RayTable, interior_mask
 
@@ -44,6 +49,7 @@ PUBLISHED_F3LOC = {"recall_0.1m": 4.7, "recall_0.5m": 28.6, "recall_1m": 36.6, "
 RECALL_KEYS = ("recall_0.1m", "recall_0.5m", "recall_1m", "recall_1m_30deg")
 SEQUENTIAL_THRESHOLD = 1.0  # metres
 FRAME_SPACING = 0.045  # metres between trajectory frames (FloNa data), for the table's caption only
+CURVE_THRESHOLDS = np.round(np.arange(0.05, 3.0001, 0.05), 2)  # metres, the recall figure's x axis
 
 
 @dataclass(frozen=True)
@@ -102,8 +108,9 @@ def _poses(reader: FloNaDataset, name: str, k: int) -> np.ndarray:
 
 
 def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, rng) -> dict:
-    """Predicted, random-floor and true poses (N, 3) and the depth L1 of seeded frames of every scene."""
-    pred, chance, truth, l1 = [], [], [], []
+    """Predicted, oracle (exact depths), random-floor and true poses (N, 3) and the depth L1 of seeded frames
+    of every scene."""
+    pred, oracle, chance, truth, l1 = [], [], [], [], []
     for sc in scenes:
         index = [(k, i) for k in reader.trajectory_ids(sc.name) for i in range(len(reader.trajectory(sc.name, k)))]
         chosen = [index[j] for j in sorted(rng.choice(len(index), min(frames_per_scene, len(index)), replace=False))]
@@ -114,17 +121,19 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, rng)
         labels = floorplan_depths(sc.caster, gt, h.num_columns, sc.fov, h.d_min, h.d_max)
         matcher = loc.model.matcher(sc.table, sc.fov)
         pred.append(np.stack([matcher.localize(d) for d in depths]))
+        oracle.append(np.stack([matcher.localize(d) for d in labels]))
         cells = np.unravel_index(rng.choice(sc.floor_cells, len(chosen)), sc.table.valid.shape)
         chance.append(sc.table.pose_of(*cells, rng.integers(0, sc.table.n_orientations, len(chosen))))
         truth.append(gt)
         l1.append(np.abs(depths - labels).mean(axis=1))
-    return {"pred": np.concatenate(pred), "chance": np.concatenate(chance), "gt": np.concatenate(truth),
-            "depth_l1": float(np.concatenate(l1).mean())}
+    return {"pred": np.concatenate(pred), "oracle": np.concatenate(oracle), "chance": np.concatenate(chance),
+            "gt": np.concatenate(truth), "depth_l1": float(np.concatenate(l1).mean())}
 
 
-def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, temperature, rng) -> np.ndarray:
+def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, temperature,
+               rng) -> tuple[np.ndarray, np.ndarray]:
     """(S, length) position errors (metres) of filtered windows drawn uniformly (without replacement) among
-    all windows of the scenes' trajectories."""
+    all windows of the scenes' trajectories: fed the network's depths, and fed the exact ones (oracle)."""
     span = (length - 1) * stride + 1
     lengths = [(sc, k, len(reader.trajectory(sc.name, k))) for sc in scenes for k in reader.trajectory_ids(sc.name)]
     windows = np.array([max(n - span + 1, 0) for _, _, n in lengths])
@@ -133,7 +142,8 @@ def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, tem
                          f"apart needs (the longest has {max(n for _, _, n in lengths)}): lower sequence_length "
                          f"or sequence_stride")
     bounds = np.cumsum(windows)
-    errors = []
+    errors, oracle_errors = [], []
+    h = loc.model.hparams
     for w in np.sort(rng.choice(bounds[-1], min(count, int(bounds[-1])), replace=False)):
         j = int(np.searchsorted(bounds, w, side="right"))
         sc, k, _ = lengths[j]
@@ -141,14 +151,16 @@ def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, tem
         poses = _poses(reader, sc.name, k)
         steps = np.arange(start, start + span, stride)
         depths = _predict(loc, [reader.frame(sc.name, k, int(i)) for i in steps], size, batch_size)
-        filt = loc.model.histogram_filter(sc.table, sc.fov, temperature=temperature)  # F3Loc's motion noise
-        errs = []
-        for t, i in enumerate(steps):
-            odometry = relative_motion(poses[steps[t - 1]], poses[i]) if t else None
-            est = filt.step(depths[t], odometry)
-            errs.append(float(np.hypot(*(est[:2] - poses[i, :2]))))
-        errors.append(errs)
-    return np.asarray(errors)
+        exact = floorplan_depths(sc.caster, poses[steps], h.num_columns, sc.fov, h.d_min, h.d_max)
+        for seen, out in ((depths, errors), (exact, oracle_errors)):
+            filt = loc.model.histogram_filter(sc.table, sc.fov, temperature=temperature)  # F3Loc's motion noise
+            errs = []
+            for t, i in enumerate(steps):
+                odometry = relative_motion(poses[steps[t - 1]], poses[i]) if t else None
+                est = filt.step(seen[t], odometry)
+                errs.append(float(np.hypot(*(est[:2] - poses[i, :2]))))
+            out.append(errs)
+    return np.asarray(errors), np.asarray(oracle_errors)
 
 
 def _fmt(value: float | None) -> str:
@@ -160,6 +172,8 @@ def markdown_table(metrics: dict) -> str:
     seq = metrics["sequential"]
     step = seq["steps"]
     rows = [("this localizer", metrics["single_frame"], seq["success"][-1]),
+            ("oracle: exact floor-plan depths, same matching and filter", metrics["oracle"]["single_frame"],
+             metrics["oracle"]["sequential"]["final"]),
             ("uniform random pose on the floor", metrics["random_floor"], None),
             ("F3Loc, Gibson(f), monocular (published)", PUBLISHED_F3LOC, PUBLISHED_F3LOC["sequential_1m_step_100"])]
     lines = [f"## Localization: {metrics['root']} ({metrics['split']} scenes)", "",
@@ -170,7 +184,8 @@ def markdown_table(metrics: dict) -> str:
         lines.append(f"| {label} | " + " | ".join(_fmt(rec[k]) for k in RECALL_KEYS) + f" | {_fmt(final)} |")
     lines += ["", f"Recall in % of {metrics['frames']} frames ({metrics['frames_per_scene']} per scene at most, "
               f"{len(metrics['scenes'])} scenes), each localized alone; mean column-depth error "
-              f"{metrics['depth_l1_m']:.3f} m. Sequential: % of {seq['sequences']} sequences of {step} steps "
+              f"{metrics['depth_l1_m']:.3f} m. The oracle row feeds the same matching and filter the exact "
+              f"floor-plan depths of the true pose: what a perfect depth network would reach. Sequential: % of {seq['sequences']} sequences of {step} steps "
               f"({seq['stride']} frame(s) apart, about {seq['stride'] * FRAME_SPACING:.3f} m per step) within "
               f"{seq['threshold_m']:g} m, filtered from a uniform belief with ground-truth odometry (likelihood "
               f"exp(-L1 / {metrics['temperature']:g} m)). "
@@ -178,28 +193,58 @@ def markdown_table(metrics: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_sequential(success: np.ndarray, out: str | Path) -> Path:
-    """PNG of sequential success (%) against the step, with F3Loc's published value at step 100."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+def _save_figure(fig, out: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.plot(np.arange(1, len(success) + 1), success, color="tab:blue", label="this localizer")
-    ax.plot([100], [PUBLISHED_F3LOC["sequential_1m_step_100"]], "*", color="tab:orange", ms=12,
-            label="F3Loc, Gibson (published)")
-    ax.set_xlabel("step")
-    ax.set_ylabel(f"success @{SEQUENTIAL_THRESHOLD:g} m [%]")
-    ax.set_ylim(0, 100)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     atomic_write_bytes(out, buf.getvalue())
     return Path(out)
+
+
+def _axes():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    return fig, ax
+
+
+def plot_sequential(success: np.ndarray, out: str | Path, oracle: np.ndarray | None = None) -> Path:
+    """PNG of sequential success (%) against the step (and the oracle's), with F3Loc's published value."""
+    fig, ax = _axes()
+    ax.plot(np.arange(1, len(success) + 1), success, color="tab:blue", label="this localizer")
+    if oracle is not None:
+        ax.plot(np.arange(1, len(oracle) + 1), oracle, color="tab:green", ls="--", label="oracle (exact depths)")
+    ax.plot([100], [PUBLISHED_F3LOC["sequential_1m_step_100"]], "*", color="tab:orange", ms=12,
+            label="F3Loc, Gibson (published)")
+    ax.set_xlabel("step")
+    ax.set_ylabel(f"success @{SEQUENTIAL_THRESHOLD:g} m [%]")
+    ax.legend(loc="lower right", fontsize=8)
+    return _save_figure(fig, out)
+
+
+def plot_recall(curves: dict, out: str | Path) -> Path:
+    """PNG of single-frame recall (%) against the distance threshold (m) for the network, the oracle and a
+    random pose (``metrics["recall_curve"]``), with F3Loc's published recalls."""
+    fig, ax = _axes()
+    x = curves["thresholds_m"]
+    for key, label, style in (("network", "this localizer", dict(color="tab:blue")),
+                              ("oracle", "oracle (exact depths)", dict(color="tab:green", ls="--")),
+                              ("random", "uniform random pose", dict(color="tab:gray", ls=":"))):
+        ax.plot(x, curves[key], label=label, **style)
+    ax.plot([0.1, 0.5, 1.0], [PUBLISHED_F3LOC[k] for k in RECALL_KEYS[:3]], "*", color="tab:orange", ms=10,
+            label="F3Loc, Gibson (published)")
+    ax.set_xlabel("distance threshold [m]")
+    ax.set_ylabel("single-frame recall [%]")
+    ax.legend(loc="lower right", fontsize=8)
+    return _save_figure(fig, out)
 
 
 def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Path, out_dir: str | Path,
@@ -245,9 +290,10 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     scenes = [_scene(reader, e.name, loc, table_spec, cache_dir, fov) for e in entries]
     rngs = [np.random.default_rng([int(seed), stream]) for stream in range(2)]
     frames = _single_frames(reader, scenes, loc, size, int(frames_per_scene), int(batch_size), rngs[0])
-    errors = _sequences(reader, scenes, loc, size, int(sequence_length), int(num_sequences), int(sequence_stride),
-                        int(batch_size), lam, rngs[1])
+    errors, oracle_errors = _sequences(reader, scenes, loc, size, int(sequence_length), int(num_sequences),
+                                       int(sequence_stride), int(batch_size), lam, rngs[1])
     success = sequential_success(errors, SEQUENTIAL_THRESHOLD)
+    oracle_success = sequential_success(oracle_errors, SEQUENTIAL_THRESHOLD)
     dist, _ = pose_errors(frames["pred"], frames["gt"])
     metrics = {
         "checkpoint": str(ckpt_path), "root": str(root), "split": split, "scenes": [s.name for s in scenes],
@@ -261,13 +307,21 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
         "sequential": {"threshold_m": SEQUENTIAL_THRESHOLD, "sequences": int(len(errors)),
                        "steps": int(sequence_length), "stride": int(sequence_stride),
                        "success": [float(v) for v in success], "final": float(success[-1])},
+        "oracle": {"single_frame": recall(frames["oracle"], frames["gt"]),
+                   "median_position_error_m": float(np.median(pose_errors(frames["oracle"], frames["gt"])[0])),
+                   "sequential": {"success": [float(v) for v in oracle_success],
+                                  "final": float(oracle_success[-1])}},
+        "recall_curve": {"thresholds_m": CURVE_THRESHOLDS.tolist(),
+                         **{name: recall_curve(frames[key], frames["gt"], CURVE_THRESHOLDS).tolist()
+                            for name, key in (("network", "pred"), ("oracle", "oracle"), ("random", "chance"))}},
         "published_f3loc": dict(PUBLISHED_F3LOC),
     }
     out_dir = Path(out_dir)
     table_md = markdown_table(metrics)
     atomic_write_json(out_dir / "localization_metrics.json", metrics)
     atomic_write_text(out_dir / "localization.md", table_md)
-    plot_sequential(success, out_dir / "localization_sequential.png")
+    plot_sequential(success, out_dir / "localization_sequential.png", oracle_success)
+    plot_recall(metrics["recall_curve"], out_dir / "localization_recall.png")
     print(table_md)
     return metrics
 

@@ -50,6 +50,15 @@ def recall(pred: np.ndarray, gt: np.ndarray, thresholds=RECALL_THRESHOLDS,
     return out
 
 
+def recall_curve(pred: np.ndarray, gt: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+    """(T,) percent of the (N, 3) poses ``pred`` within each of the (T,) distance ``thresholds`` (metres)
+    of ``gt``: the recall against the threshold, as a figure shows it."""
+    dist, _ = pose_errors(pred, gt)
+    if len(dist) == 0:
+        raise ValueError("recall of an empty set of poses")
+    return 100.0 * np.mean(dist[None, :] < np.asarray(thresholds, dtype=np.float64)[:, None], axis=1)
+
+
 def sequential_success(errors: np.ndarray, threshold: float = 1.0) -> np.ndarray:
     """(S, T) position errors (metres) of S filtered sequences at T steps -> (T,) percent of sequences
     whose estimate lies within ``threshold`` at each step (F3Loc reports the value after 100 steps)."""
