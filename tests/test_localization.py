@@ -8,6 +8,8 @@ from flona.localization import (ColumnDepthNet, DepthBins, F3LocLocalizer, Histo
                                 LocalizerFrames, RayCaster, TableMatcher, build_table, column_angles,
                                 floorplan_depths, load_or_build_table, pose_errors, recall, relative_motion,
                                 sequential_success)
+from flona.localization.checkpoint import load_localizer
+from flona.localization.filter import TEMPERATURE_CANDIDATES, calibrated_temperature
 from flona.map_frame import MapFrame
 
 
@@ -160,6 +162,48 @@ def test_histogram_filter_converges_with_perfect_depths():
     assert np.isclose(belief.sum(), 1.0) and np.isneginf(filt.log_belief[~table.valid]).all()
 
 
+def _exact_depth_calibration(table, caster, fov, rng, noise=0.0, n=48):
+    """The calibrated temperature of ``n`` random poses on free cells, their exact depths plus ``noise``."""
+    rows, cols = np.nonzero(table.valid)
+    pick = rng.choice(len(rows), n, replace=False)
+    poses = np.column_stack([table.cell_xy(rows[pick], cols[pick]) + rng.uniform(-0.05, 0.05, (n, 2)),
+                             rng.uniform(-np.pi, np.pi, n)])
+    depths = floorplan_depths(caster, poses, 40, fov) + rng.normal(0.0, noise, (n, 40)) if noise else \
+        floorplan_depths(caster, poses, 40, fov)
+    matcher = TableMatcher(table, fov, 40)
+    return calibrated_temperature(np.stack([matcher.nll_per_temperature(d, p) for d, p in zip(depths, poses)]))
+
+
+def test_calibrated_temperature_follows_the_depth_error():
+    fp, frame = asymmetric_room()
+    table, caster = build_table(fp, frame), RayCaster(fp, frame, max_range=20.0)
+    exact = _exact_depth_calibration(table, caster, 45.0, np.random.default_rng(0))
+    noisy = _exact_depth_calibration(table, caster, 45.0, np.random.default_rng(0), noise=1.0)
+    assert exact < 1.0 < noisy < 40.0  # exact depths: sharp; F3Loc's fixed 40 m is flatter than either
+    assert exact in TEMPERATURE_CANDIDATES and noisy in TEMPERATURE_CANDIDATES
+    with pytest.raises(ValueError, match="nll must be"):
+        calibrated_temperature(np.zeros((3, 2)))
+
+
+def test_filter_with_one_frame_steps_stays_locked():
+    """0.045 m steps (one frame of the data) with exact depths at a 45 degree view: with the calibrated
+    temperature the filter locks on and stays within 0.3 m."""
+    fp, frame = asymmetric_room()
+    table, caster = build_table(fp, frame), RayCaster(fp, frame, max_range=20.0)
+    lam = _exact_depth_calibration(table, caster, 45.0, np.random.default_rng(0))
+    t = np.arange(120) * 0.045
+    x, y = -3.0 + 0.7 * t, -1.2 + 0.4 * np.sin(t)
+    path = np.column_stack([x, y, np.arctan2(np.gradient(y), np.gradient(x))])
+    assert all(table.valid[table.nearest_cell(p[:2])] for p in path)
+    filt = HistogramFilter(TableMatcher(table, 45.0, 40, temperature=lam))
+    errors = []
+    for i, pose in enumerate(path):
+        est = filt.step(floorplan_depths(caster, pose[None], 40, 45.0)[0],
+                        relative_motion(path[i - 1], pose) if i else None)
+        errors.append(pose_errors(est[None], pose[None])[0][0])
+    assert max(errors[40:]) < 0.3, np.round(errors, 2)
+
+
 def test_filter_motion_moves_mass_along_the_heading():
     fp, frame = box_room()
     table = build_table(fp, frame)
@@ -248,15 +292,20 @@ def test_dataset_yields_documented_shapes(micro_world):
 @pytest.mark.slow
 def test_fit_logs_depth_and_recall_on_the_micro_world(micro_world, tmp_path):
     torch.manual_seed(0)
-    dm = LocalizerDataModule(micro_world, image_size=32, batch_size=4, num_workers=0, columns=8,
-                             max_train_frames=16, max_val_frames=8, table_cache_dir=tmp_path)
-    model = F3LocLocalizer(backbone="test_resnet", num_columns=8, num_bins=16, embed_dim=32, num_heads=4)
+    dm = LocalizerDataModule(str(micro_world), image_size=32, batch_size=4, num_workers=0, columns=8,
+                             max_train_frames=16, max_val_frames=8, table_cache_dir=str(tmp_path))
+    model = F3LocLocalizer(backbone="test_resnet", num_columns=8, num_bins=16, embed_dim=32, num_heads=4,
+                           calibrate_temperature=True)
     trainer = L.Trainer(max_epochs=1, accelerator="cpu", logger=False, enable_checkpointing=False,
                         enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
     trainer.fit(model, datamodule=dm)
     metrics = trainer.callback_metrics
     assert {"val/depth_l1", "val/recall_0.1m", "val/recall_1m_30deg"} <= set(metrics)
     assert list(tmp_path.glob("*_raytable_*.npy"))
+    # the calibrated temperature replaces F3Loc's 40 m and travels in the checkpoint
+    assert float(metrics["val/temperature"]) == pytest.approx(model.hparams.temperature) and model.hparams.temperature != 40.0
+    trainer.save_checkpoint(tmp_path / "loc.ckpt")
+    assert load_localizer(tmp_path / "loc.ckpt").model.hparams.temperature == model.hparams.temperature
 
 
 def test_interior_only_tables_skip_cells_outside_the_outer_walls():

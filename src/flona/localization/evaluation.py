@@ -4,7 +4,8 @@
   scene, each localized alone on its scene's ray table; the same recall for a pose drawn uniformly over the
   floor (the table's valid cells inside the outer walls, any orientation): the chance level.
 - The error budget: the same matching and filter fed the exact floor-plan depths of each frame's true pose
-  (the oracle). The oracle is what a perfect depth network would reach with this camera, table and filter;
+  (the oracle), with the likelihood temperature calibrated for exact depths on the single frames. The
+  oracle is what a perfect depth network would reach with this camera, table and filter;
   the gap from the network to the oracle is the network's, the gap from the oracle to 100 % is matching's
   and filtering's (and the field of view's).
 - Sequential success at 1 m per step: ``num_sequences`` windows of ``sequence_length`` steps
@@ -38,7 +39,7 @@ from flona.data.transforms import prepare_images
 from flona.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
 from flona.localization.depth import floorplan_depths
-from flona.localization.filter import relative_motion
+from flona.localization.filter import calibrated_temperature, relative_motion
 from flona.localization.metrics import pose_errors, recall, recall_curve, sequential_success
 from flona.localization.raycast import RayCaster
 from flona.localization.table import RayTable, interior_mask
@@ -110,7 +111,7 @@ def _poses(reader: FloNaDataset, name: str, k: int) -> np.ndarray:
 def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, rng) -> dict:
     """Predicted, oracle (exact depths), random-floor and true poses (N, 3) and the depth L1 of seeded frames
     of every scene."""
-    pred, oracle, chance, truth, l1 = [], [], [], [], []
+    pred, oracle, chance, truth, l1, nll = [], [], [], [], [], []
     for sc in scenes:
         index = [(k, i) for k in reader.trajectory_ids(sc.name) for i in range(len(reader.trajectory(sc.name, k)))]
         chosen = [index[j] for j in sorted(rng.choice(len(index), min(frames_per_scene, len(index)), replace=False))]
@@ -122,18 +123,21 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, rng)
         matcher = loc.model.matcher(sc.table, sc.fov)
         pred.append(np.stack([matcher.localize(d) for d in depths]))
         oracle.append(np.stack([matcher.localize(d) for d in labels]))
+        nll += [v for v in (matcher.nll_per_temperature(d, p) for d, p in zip(labels, gt)) if v is not None]
         cells = np.unravel_index(rng.choice(sc.floor_cells, len(chosen)), sc.table.valid.shape)
         chance.append(sc.table.pose_of(*cells, rng.integers(0, sc.table.n_orientations, len(chosen))))
         truth.append(gt)
         l1.append(np.abs(depths - labels).mean(axis=1))
     return {"pred": np.concatenate(pred), "oracle": np.concatenate(oracle), "chance": np.concatenate(chance),
-            "gt": np.concatenate(truth), "depth_l1": float(np.concatenate(l1).mean())}
+            "gt": np.concatenate(truth), "depth_l1": float(np.concatenate(l1).mean()),
+            "oracle_temperature": calibrated_temperature(np.stack(nll))}
 
 
-def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, temperature,
+def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, temperature, oracle_temperature,
                rng) -> tuple[np.ndarray, np.ndarray]:
     """(S, length) position errors (metres) of filtered windows drawn uniformly (without replacement) among
-    all windows of the scenes' trajectories: fed the network's depths, and fed the exact ones (oracle)."""
+    all windows of the scenes' trajectories: fed the network's depths (likelihood ``temperature``), and fed
+    the exact ones (``oracle_temperature``)."""
     span = (length - 1) * stride + 1
     lengths = [(sc, k, len(reader.trajectory(sc.name, k))) for sc in scenes for k in reader.trajectory_ids(sc.name)]
     windows = np.array([max(n - span + 1, 0) for _, _, n in lengths])
@@ -152,8 +156,8 @@ def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, tem
         steps = np.arange(start, start + span, stride)
         depths = _predict(loc, [reader.frame(sc.name, k, int(i)) for i in steps], size, batch_size)
         exact = floorplan_depths(sc.caster, poses[steps], h.num_columns, sc.fov, h.d_min, h.d_max)
-        for seen, out in ((depths, errors), (exact, oracle_errors)):
-            filt = loc.model.histogram_filter(sc.table, sc.fov, temperature=temperature)  # F3Loc's motion noise
+        for seen, out, lam in ((depths, errors, temperature), (exact, oracle_errors, oracle_temperature)):
+            filt = loc.model.histogram_filter(sc.table, sc.fov, temperature=lam)  # F3Loc's motion noise
             errs = []
             for t, i in enumerate(steps):
                 odometry = relative_motion(poses[steps[t - 1]], poses[i]) if t else None
@@ -185,7 +189,8 @@ def markdown_table(metrics: dict) -> str:
     lines += ["", f"Recall in % of {metrics['frames']} frames ({metrics['frames_per_scene']} per scene at most, "
               f"{len(metrics['scenes'])} scenes), each localized alone; mean column-depth error "
               f"{metrics['depth_l1_m']:.3f} m. The oracle row feeds the same matching and filter the exact "
-              f"floor-plan depths of the true pose: what a perfect depth network would reach. Sequential: % of {seq['sequences']} sequences of {step} steps "
+              f"floor-plan depths of the true pose (temperature {metrics['oracle']['temperature']:.3g} m, "
+              f"calibrated for them): what a perfect depth network would reach. Sequential: % of {seq['sequences']} sequences of {step} steps "
               f"({seq['stride']} frame(s) apart, about {seq['stride'] * FRAME_SPACING:.3f} m per step) within "
               f"{seq['threshold_m']:g} m, filtered from a uniform belief with ground-truth odometry (likelihood "
               f"exp(-L1 / {metrics['temperature']:g} m)). "
@@ -291,7 +296,8 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     rngs = [np.random.default_rng([int(seed), stream]) for stream in range(2)]
     frames = _single_frames(reader, scenes, loc, size, int(frames_per_scene), int(batch_size), rngs[0])
     errors, oracle_errors = _sequences(reader, scenes, loc, size, int(sequence_length), int(num_sequences),
-                                       int(sequence_stride), int(batch_size), lam, rngs[1])
+                                       int(sequence_stride), int(batch_size), lam, frames["oracle_temperature"],
+                                       rngs[1])
     success = sequential_success(errors, SEQUENTIAL_THRESHOLD)
     oracle_success = sequential_success(oracle_errors, SEQUENTIAL_THRESHOLD)
     dist, _ = pose_errors(frames["pred"], frames["gt"])
@@ -307,7 +313,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
         "sequential": {"threshold_m": SEQUENTIAL_THRESHOLD, "sequences": int(len(errors)),
                        "steps": int(sequence_length), "stride": int(sequence_stride),
                        "success": [float(v) for v in success], "final": float(success[-1])},
-        "oracle": {"single_frame": recall(frames["oracle"], frames["gt"]),
+        "oracle": {"single_frame": recall(frames["oracle"], frames["gt"]), "temperature": frames["oracle_temperature"],
                    "median_position_error_m": float(np.median(pose_errors(frames["oracle"], frames["gt"])[0])),
                    "sequential": {"success": [float(v) for v in oracle_success],
                                   "final": float(oracle_success[-1])}},

@@ -5,6 +5,9 @@ interpolated at angles 10 degrees apart across the field of view (as many as it 
 number); every cell x orientation of the table scores likelihood exp(-L1 / temperature), L1 = the sum of
 absolute ray differences in metres; the pose is the argmax (0.1 m, 10 degrees).
 
+Calibration: the temperature that makes the normalised likelihood over the table best predict the true
+(cell, orientation) of held-out frames (least mean negative log-likelihood over a grid of candidates).
+
 Filtering: a histogram over (cell, orientation); each step shifts it by the odometry (in the robot frame
 of the previous pose) with Gaussian motion noise, multiplies it by the frame's likelihood and normalises.
 The belief is kept as log probabilities.
@@ -19,6 +22,7 @@ from flona.localization.depth import column_angles
 from flona.localization.table import RayTable
 
 _TRUNCATE = 3.0  # motion kernels are cut at this many standard deviations
+TEMPERATURE_CANDIDATES = tuple(float(v) for v in np.geomspace(0.05, 100.0, 23))  # metres, for calibration
 
 
 class TableMatcher:
@@ -73,6 +77,11 @@ class TableMatcher:
     def log_likelihood(self, depths: np.ndarray) -> np.ndarray:
         """(N,) column depths, metres -> (Gy, Gx, O) float32 log-likelihood -L1 / temperature
         (-inf in skipped cells)."""
+        return self.ray_l1(depths) * np.float32(-1.0 / self.temperature)
+
+    def ray_l1(self, depths: np.ndarray) -> np.ndarray:
+        """(N,) column depths, metres -> (Gy, Gx, O) float32 L1 distance (metres, summed over the rays) to
+        every cell and orientation of the table (+inf in skipped cells)."""
         if np.ndim(depths) != 1:
             raise ValueError(f"expected the (N,) column depths of one frame, got shape {np.shape(depths)}")
         rays = np.minimum(self.rays_from_depths(depths), self.table.max_range).astype(np.float32)
@@ -83,13 +92,38 @@ class TableMatcher:
             np.abs(diff, out=diff)
             l1 += diff
         gy, gx, n_orient = self.table.shape
-        out = np.full((gy * gx, n_orient), -np.inf, dtype=np.float32)
-        out[flat] = l1 * np.float32(-1.0 / self.temperature)
+        out = np.full((gy * gx, n_orient), np.inf, dtype=np.float32)
+        out[flat] = l1
         return out.reshape(gy, gx, n_orient)
+
+    def nll_per_temperature(self, depths: np.ndarray, pose, candidates=TEMPERATURE_CANDIDATES) -> np.ndarray | None:
+        """(K,) negative log-likelihood of the true ``pose`` [x, y, yaw]'s (cell, orientation) under the
+        likelihood exp(-L1 / lambda), normalised over the table, for each lambda (metres) in ``candidates``;
+        None when the pose's cell is skipped by the table."""
+        r, c = self.table.nearest_cell(np.asarray(pose[:2], dtype=np.float64))
+        if not self.table.valid[r, c]:
+            return None
+        o = int(round(float(pose[2]) / self.table.orientation_step)) % self.table.n_orientations
+        l1 = self.ray_l1(depths)
+        true, seen = float(l1[r, c, o]), l1[np.isfinite(l1)].astype(np.float64)
+        low = seen.min()
+        lam = np.asarray(candidates, dtype=np.float64)
+        # log sum exp(-L1 / lam), shifted by the smallest L1 for stability
+        lse = -low / lam + np.log(np.exp(-(seen[None, :] - low) / lam[:, None]).sum(axis=1))
+        return true / lam + lse
 
     def localize(self, depths: np.ndarray) -> np.ndarray:
         """(N,) column depths -> (3,) most likely pose [x, y, yaw] (metres, radians)."""
         return argmax_pose(self.table, self.log_likelihood(depths))
+
+
+def calibrated_temperature(nll: np.ndarray, candidates=TEMPERATURE_CANDIDATES) -> float:
+    """The candidate lambda (metres) of least mean negative log-likelihood; ``nll`` (M, K) rows of
+    ``TableMatcher.nll_per_temperature`` for M held-out frames."""
+    nll = np.asarray(nll, dtype=np.float64)
+    if nll.ndim != 2 or nll.shape[1] != len(candidates) or nll.shape[0] == 0:
+        raise ValueError(f"nll must be (M, {len(candidates)}) with M > 0, got shape {nll.shape}")
+    return float(candidates[int(np.argmin(nll.mean(axis=0)))])
 
 
 def relative_motion(previous: np.ndarray, current: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 
 from flona.localization.depth import DepthBins
-from flona.localization.filter import HistogramFilter, TableMatcher
+from flona.localization.filter import HistogramFilter, TableMatcher, calibrated_temperature
 from flona.localization.metrics import recall
 from flona.localization.network import ColumnDepthNet
 from flona.localization.table import RayTable
@@ -28,7 +28,9 @@ class F3LocLocalizer(L.LightningModule):
     d^``bin_exponent`` on [``d_min``, ``d_max``] metres; optimiser: Adam(``lr``, ``weight_decay``);
     matching: ``fov`` (degrees, used when a batch or call gives none), ``ray_spacing`` (degrees),
     ``num_rays`` (None: as many as the fov covers), ``temperature`` (lambda of exp(-L1 / lambda));
-    validation localizes up to ``val_localize_frames`` frames per epoch (0 disables the recall metrics).
+    validation localizes up to ``val_localize_frames`` frames per epoch (0 disables the recall metrics) and,
+    with ``calibrate_temperature``, replaces ``temperature`` by the value that best predicts their true
+    poses (``val/temperature``; the checkpoint's hyperparameters carry it to every later use).
     """
 
     def __init__(self, backbone: str = "resnet50", pretrained: bool = False, features_only: bool = True,
@@ -36,14 +38,17 @@ class F3LocLocalizer(L.LightningModule):
                  d_max: float = 15.0, bin_exponent: float = -0.2, embed_dim: int = 128, num_heads: int = 8,
                  dropout: float = 0.0, lr: float = 1e-3, weight_decay: float = 0.0, cosine_weight: float = 20.0,
                  fov: float = 45.0, ray_spacing: float = 10.0, num_rays: int | None = None,
-                 temperature: float = 40.0, val_localize_frames: int = 256):
+                 temperature: float = 40.0, val_localize_frames: int = 256, calibrate_temperature: bool = False):
         super().__init__()
         self.save_hyperparameters()
         self.net = ColumnDepthNet(backbone, pretrained, features_only, feature_index, num_columns, num_bins,
                                   embed_dim, num_heads, dropout)
         self.bins = DepthBins(num_bins, d_min, d_max, bin_exponent)
+        if not temperature > 0:
+            raise ValueError(f"model.temperature must be positive, got {temperature}")
         self._val_pred: list[np.ndarray] = []
         self._val_gt: list[np.ndarray] = []
+        self._val_nll: list[np.ndarray] = []
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, S, S) -> (B, N, K) depth-bin logits."""
@@ -68,7 +73,7 @@ class F3LocLocalizer(L.LightningModule):
         return terms["loss"]
 
     def on_validation_epoch_start(self) -> None:
-        self._val_pred, self._val_gt = [], []
+        self._val_pred, self._val_gt, self._val_nll = [], [], []
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         pred = self.predict_depth(batch["image"])  # Lightning runs validation in eval mode, without grad
@@ -82,9 +87,13 @@ class F3LocLocalizer(L.LightningModule):
         n = min(room, len(pred))
         fovs = self._fovs(batch.get("fov"), len(pred))
         depths = pred[:n].float().cpu().numpy()
-        poses = [self.matcher(tables(batch["scene"][i]), fovs[i]).localize(depths[i]) for i in range(n)]
-        self._val_pred.append(np.stack(poses))
-        self._val_gt.append(batch["pose"][:n].double().cpu().numpy())
+        truth = batch["pose"][:n].double().cpu().numpy()
+        matchers = [self.matcher(tables(batch["scene"][i]), fovs[i]) for i in range(n)]
+        self._val_pred.append(np.stack([m.localize(d) for m, d in zip(matchers, depths)]))
+        self._val_gt.append(truth)
+        if self.hparams.calibrate_temperature:
+            nll = [m.nll_per_temperature(d, p) for m, d, p in zip(matchers, depths, truth)]
+            self._val_nll += [v for v in nll if v is not None]
 
     def on_validation_epoch_end(self) -> None:
         if not self._val_pred:
@@ -92,7 +101,10 @@ class F3LocLocalizer(L.LightningModule):
         scores = recall(np.concatenate(self._val_pred), np.concatenate(self._val_gt))
         for name, value in scores.items():
             self.log(f"val/{name}", value, sync_dist=True)
-        self._val_pred, self._val_gt = [], []
+        if self._val_nll and not self.trainer.sanity_checking:
+            self.hparams.temperature = calibrated_temperature(np.stack(self._val_nll))
+            self.log("val/temperature", self.hparams.temperature)
+        self._val_pred, self._val_gt, self._val_nll = [], [], []
 
     def configure_optimizers(self):
         return torch.optim.Adam(self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
