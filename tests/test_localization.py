@@ -289,6 +289,34 @@ def test_dataset_yields_documented_shapes(micro_world):
     assert batch["pose"].shape == (4, 3) and len(batch["scene"]) == 4
 
 
+def test_augmented_frames_mirror_image_and_depths_together(micro_world):
+    plain = LocalizerFrames(micro_world, "train", image_size=32, columns=8, max_frames=8, seed=0)
+    augmented = LocalizerFrames(micro_world, "train", image_size=32, columns=8, max_frames=8, seed=0, augment=True)
+    torch.manual_seed(0)
+    mirrored = 0
+    for i in range(8):
+        a, b = plain[i], augmented[i]
+        flipped = torch.equal(b["depth"], a["depth"].flip(0)) and not torch.equal(b["depth"], a["depth"])
+        assert flipped or torch.equal(b["depth"], a["depth"])
+        mirrored += flipped
+        # colour gains only: the mirrored image's brightness pattern follows the mirrored depths
+        image = (b["image"].flip(-1) if flipped else b["image"]).mean(0).ravel()
+        if image.std() > 0.05 and a["image"].std() > 0.05:
+            assert np.corrcoef(image, a["image"].mean(0).ravel())[0, 1] > 0.8
+    assert 0 < mirrored < 8
+
+
+def test_frames_per_epoch_draws_new_frames_each_epoch(micro_world):
+    dm = LocalizerDataModule(micro_world, image_size=32, batch_size=4, num_workers=0, columns=8,
+                             max_val_frames=8, frames_per_epoch=8)
+    first = [tuple(p.tolist()) for b in dm.train_dataloader() for p in b["pose"]]
+    dm.trainer = type("T", (), {"current_epoch": 1})()
+    second = [tuple(p.tolist()) for b in dm.train_dataloader() for p in b["pose"]]
+    assert len(first) == len(second) == 8 and len(set(first)) == 8 and set(first) != set(second)
+    with pytest.raises(ValueError, match="data.frames_per_epoch"):
+        LocalizerDataModule(micro_world, frames_per_epoch=0)
+
+
 @pytest.mark.slow
 def test_fit_logs_depth_and_recall_on_the_micro_world(micro_world, tmp_path):
     torch.manual_seed(0)

@@ -12,6 +12,8 @@ train_split: train
 val_split: test
 frame_stride: 1            # every n-th frame of each trajectory
 max_train_frames: null     # a seeded subset (null = all)
+frames_per_epoch: null     # a new seeded draw of this many training frames every epoch (null = all)
+augment: false             # training frames: colour gains and mirroring (depth columns reversed with them)
 max_val_frames: 512
 seed: ${seed}
 table_cache_dir: ${paths.data_dir}/ray_tables   # ray tables per scene (file names carry a map hash)

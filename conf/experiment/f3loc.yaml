@@ -7,6 +7,8 @@ experiment: f3loc
 task: localizer
 monitor: val/depth_l1
 data:
-  frame_stride: 8          # every 8th frame (0.36 m apart): ~7 k training frames of the default world
+  frame_stride: 1          # every frame of the default world (~56 k training frames) ...
+  frames_per_epoch: 8000   # ... a new draw of 8 k of them every epoch
+  augment: true
 trainer:
-  max_epochs: 3            # about 6 minutes on a 2-core CPU; raise both for a better localizer
+  max_epochs: 5            # 40 k frames seen

@@ -12,7 +12,7 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, RandomSampler
 
 from flona.data.episodes import trajectory_yaws
 from flona.data.preflight import preflight
@@ -27,13 +27,15 @@ class LocalizerFrames(Dataset):
     """Frames of the ``split`` scenes of the dataset at ``root`` (every ``frame_stride``-th frame, in an order
     drawn with ``seed``; the first ``max_frames`` of them when set). ``fov``: horizontal fov in degrees used
     where a scene has no metadata (the official data); generated scenes use their camera's fov (square
-    frames, so horizontal = vertical)."""
+    frames, so horizontal = vertical). ``augment``: random colour gains and horizontal mirroring (the depth
+    columns reversed with the image: a mirrored room is as consistent as the real one)."""
 
     def __init__(self, root: str | Path, split: str = "train", image_size: int = 224, columns: int = 40,
                  fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0, frame_stride: int = 1,
-                 max_frames: int | None = None, seed: int = 0):
+                 max_frames: int | None = None, seed: int = 0, augment: bool = False):
         if frame_stride < 1:
             raise ValueError(f"frame_stride must be at least 1, got {frame_stride}")
+        self.augment = bool(augment)
         self.reader = FloNaDataset(root)
         self.split, self.image_size, self.columns = split, int(image_size), int(columns)
         self.d_min, self.d_max = float(d_min), float(d_max)
@@ -75,18 +77,34 @@ class LocalizerFrames(Dataset):
     def __getitem__(self, i: int) -> dict:
         name, k, frame = self.index[i]
         pose = self.poses[i]
-        image = prepare_image(self.reader.frame(name, k, frame), self.image_size, square="crop")
+        frame_rgb = self.reader.frame(name, k, frame)
         depth = floorplan_depths(self.caster(name), pose[None].astype(np.float64), self.columns, self.fovs[name],
                                  self.d_min, self.d_max)[0]
+        if self.augment:
+            frame_rgb, depth = self._augmented(frame_rgb, depth)
+        image = prepare_image(frame_rgb, self.image_size, square="crop")
         return {"image": torch.from_numpy(image), "depth": torch.from_numpy(depth), "pose": torch.from_numpy(pose),
                 "fov": torch.tensor(self.fovs[name], dtype=torch.float32), "scene": name}
+
+
+    @staticmethod
+    def _augmented(frame: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Colour gains of 0.7-1.3 per channel (and 0.8-1.2 overall), then a mirror half the time."""
+        g = torch.rand(5)  # torch's generator: seeded per worker by the loader, so runs repeat
+        gains = (0.7 + 0.6 * g[:3].numpy()) * (0.8 + 0.4 * float(g[3]))
+        frame = np.clip(frame.astype(np.float32) * gains, 0, 255).astype(np.uint8)
+        if g[4] < 0.5:
+            frame, depth = frame[:, ::-1], depth[::-1]
+        return np.ascontiguousarray(frame), np.ascontiguousarray(depth)
 
 
 class LocalizerDataModule(L.LightningDataModule):
     """Train frames from ``train_split``, validation frames from ``val_split`` (at most ``max_val_frames``,
     fixed by ``seed``); ``ray_table(name)`` gives the scene's ray table (cached in ``table_cache_dir``
     when set; ``table_interior_only`` skips cells outside the building) for the localizer's validation
-    recall. With ``check``, both splits pass the pre-flight check (``flona.data.preflight``) when the
+    recall. ``frames_per_epoch``: each training epoch a new seeded draw of that many frames (None: all of
+    them), so that short runs see many frames once rather than a few many times; ``augment``: training
+    frames augmented (``LocalizerFrames``). With ``check``, both splits pass the pre-flight check (``flona.data.preflight``) when the
     module is built."""
 
     def __init__(self, root: str | Path, image_size: int = 224, batch_size: int = 32, num_workers: int = 2,
@@ -95,23 +113,26 @@ class LocalizerDataModule(L.LightningDataModule):
                  max_train_frames: int | None = None, max_val_frames: int | None = 512, seed: int = 0,
                  table_cache_dir: str | Path | None = None, table_cell: float = 0.1, table_orientations: int = 36,
                  table_max_range: float = 10.0, table_interior_only: bool = False, pin_memory: bool = False,
-                 check: bool = True):
+                 check: bool = True, frames_per_epoch: int | None = None, augment: bool = False):
         super().__init__()
         self.save_hyperparameters()
+        if frames_per_epoch is not None and int(frames_per_epoch) < 1:
+            raise ValueError(f"data.frames_per_epoch must be at least 1 or null, got {frames_per_epoch}")
         self.train_set: LocalizerFrames | None = None
         self.val_set: LocalizerFrames | None = None
         self._tables: dict[str, RayTable] = {}
         if check:
             preflight(root, (train_split, val_split))
 
-    def _frames(self, split: str, max_frames: int | None) -> LocalizerFrames:
+    def _frames(self, split: str, max_frames: int | None, augment: bool = False) -> LocalizerFrames:
         h = self.hparams
         return LocalizerFrames(h.root, split, h.image_size, h.columns, h.fov, h.d_min, h.d_max, h.frame_stride,
-                               max_frames, h.seed)
+                               max_frames, h.seed, augment)
 
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit") and self.train_set is None:
-            self.train_set = self._frames(self.hparams.train_split, self.hparams.max_train_frames)
+            self.train_set = self._frames(self.hparams.train_split, self.hparams.max_train_frames,
+                                          self.hparams.augment)
         if stage in (None, "fit", "validate") and self.val_set is None:
             self.val_set = self._frames(self.hparams.val_split, self.hparams.max_val_frames)
 
@@ -122,9 +143,13 @@ class LocalizerDataModule(L.LightningDataModule):
         h = self.hparams
         # seeded per epoch, so loaders rebuilt every epoch still draw a new order (and runs repeat)
         generator = torch.Generator().manual_seed(int(h.seed) * 100_003 + self._epoch()) if shuffle else None
-        return DataLoader(dataset, batch_size=h.batch_size, shuffle=shuffle, generator=generator,
-                          num_workers=h.num_workers, pin_memory=h.pin_memory,
-                          persistent_workers=h.num_workers > 0)
+        sampler = None
+        if shuffle and h.frames_per_epoch is not None:  # a new draw every epoch (the loader is rebuilt)
+            sampler = RandomSampler(dataset, num_samples=min(int(h.frames_per_epoch), len(dataset)),
+                                    generator=generator)
+        return DataLoader(dataset, batch_size=h.batch_size, shuffle=shuffle and sampler is None, sampler=sampler,
+                          generator=generator if sampler is None else None, num_workers=h.num_workers,
+                          pin_memory=h.pin_memory, persistent_workers=h.num_workers > 0)
 
     def train_dataloader(self) -> DataLoader:
         self.setup("fit")
