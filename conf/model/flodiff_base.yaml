@@ -43,7 +43,7 @@ normalizer:              # robot-frame waypoints / spacing -> per-step deltas ->
   high: [5.0, 4.0]
   fit: true              # low/high from the training data's steps (paper recipe: false)
   fit_margin: 0.1
-  fit_quantile: 0.0      # share of the steps left outside the fitted range on each side (0: min to max)
+  fit_quantile: 0.01     # share of the steps left outside the fitted range on each side (0: min to max)
 inputs:                  # how flona.data.inputs.PolicyInputs builds the inputs, in training and rollouts alike
   condition: relative    # relative: goal in the robot frame + floor-plan route | absolute: world coordinates (paper)
   route_points: 8        # route cue: A* on the floor plan (walls only) from the pose to the goal, the next

@@ -11,15 +11,17 @@
 - Sequential success at 1 m per step: ``num_sequences`` windows of ``sequence_length`` steps
   (``sequence_stride`` frames apart), drawn uniformly among all such windows of the test trajectories, each
   filtered from a uniform belief with the odometry of the ground-truth poses (F3Loc reports the value
-  after 100 steps). Steps are 2 frames (about 0.09 m) apart by default: at single-frame steps (0.045 m)
-  F3Loc's motion noise (0.1 m, 0.1 rad per step) outweighs the evidence of its soft likelihood
-  (exp(-L1 / 40 m)): in a check with exact depths on the small world, 1 of 4 sequences of 100 single-frame
-  steps ended within 1 m, 4 of 4 at 2-frame steps (or at single-frame steps with a temperature of 4 m).
+  after 100 steps). Steps are 2 frames (about 0.09 m) apart by default (``sequence_stride=1``: one frame).
+  With F3Loc's fixed, soft likelihood (exp(-L1 / 40 m)) its motion noise (0.1 m, 0.1 rad per step)
+  outweighs the evidence at single-frame steps: in a check with exact depths on the small world, 1 of 4
+  sequences of 100 single-frame steps ended within 1 m. The localizer's calibrated temperature (kept in
+  its checkpoint) sharpens the likelihood to what its depth error supports.
 
 Outputs in ``out_dir``: ``localization_metrics.json``, ``localization.md`` (the table next to F3Loc's
 published numbers, also printed), ``localization_sequential.png`` (success against the step) and
-``localization_recall.png`` (recall against the distance threshold, network, oracle and random). The dataset need not be the one the
-localizer was trained on (the camera-height study evaluates a 1.7 m localizer on the 0.85 m test scenes).
+``localization_recall.png`` (recall against the distance threshold: network, oracle and random). The
+dataset need not be the one the localizer was trained on (the camera-height study evaluates a 1.7 m
+localizer on the 0.85 m test scenes).
 """
 
 from __future__ import annotations
