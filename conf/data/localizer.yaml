@@ -18,7 +18,7 @@ max_val_frames: 512
 seed: ${seed}
 table_cache_dir: ${paths.data_dir}/ray_tables   # ray tables per scene (file names carry a map hash)
 table_cell: 0.1            # metres
-table_orientations: 36
+table_orientations: 72     # 5 deg, the rays' spacing (F3Loc: 36)
 table_max_range: 10.0      # metres
 table_interior_only: false # true: skip cells outside the outer walls (F3Loc keeps every free cell)
 pin_memory: false

@@ -18,8 +18,8 @@ lr: 1.0e-3                # Adam
 weight_decay: 0.0
 cosine_weight: 20.0       # loss = L1 + cosine_weight * (1 - cosine similarity)
 fov: ${oc.select:world.camera.fov,45.0}   # degrees; used when a batch or caller gives none
-ray_spacing: 10.0         # degrees between the rays matched against the table
-num_rays: null            # odd; null = as many as the fov covers (5 at 45 deg, 9 at 90; F3Loc: 11)
+ray_spacing: 5.0          # degrees between the rays matched against the table (a multiple of 360 / data.table_orientations; F3Loc: 10)
+num_rays: null            # odd; null = as many as the fov covers (9 at 45 deg and 5 deg apart; F3Loc: 11 at 10 deg)
 temperature: 40.0         # likelihood exp(-L1 / temperature), L1 in metres (F3Loc's value)
 calibrate_temperature: true  # replace it by the value that best predicts the validation frames' poses
 val_localize_frames: 256  # frames localized per validation epoch for the recall metrics (0 = off)
