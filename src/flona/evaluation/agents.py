@@ -132,13 +132,14 @@ class BumpMemory:
             return None
         if obs.turned and obs.bump_bearing is not None:
             bearing = obs.yaw + obs.bump_bearing
-            bumps = self._episodes[obs.key][0] if obs.key in self._episodes else []
+            bumps = self.bumps(obs.key)
             bumps.append(obs.position + self.inputs.cfg.route_radius * np.array([np.cos(bearing), np.sin(bearing)]))
             grid = self.inputs.route_grid(obs.scene, obs.floor_plan, obs.map_frame)
             self._episodes[obs.key] = (bumps, grid.avoiding(np.array(bumps), self.radius, self.weight))
         return self._episodes[obs.key][1] if obs.key in self._episodes else None
 
     def bumps(self, key: int) -> list[np.ndarray]:
+        """(2,) world metres of each bump of episode ``key`` so far."""
         return self._episodes[key][0] if key in self._episodes else []
 
     def forget(self, key: int) -> None:

@@ -86,7 +86,6 @@ class LocalizerFrames(Dataset):
         return {"image": torch.from_numpy(image), "depth": torch.from_numpy(depth), "pose": torch.from_numpy(pose),
                 "fov": torch.tensor(self.fovs[name], dtype=torch.float32), "scene": name}
 
-
     @staticmethod
     def _augmented(frame: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Colour gains of 0.7-1.3 per channel (and 0.8-1.2 overall), then a mirror half the time."""
@@ -104,8 +103,8 @@ class LocalizerDataModule(L.LightningDataModule):
     when set; ``table_interior_only`` skips cells outside the building) for the localizer's validation
     recall. ``frames_per_epoch``: each training epoch a new seeded draw of that many frames (None: all of
     them), so that short runs see many frames once rather than a few many times; ``augment``: training
-    frames augmented (``LocalizerFrames``). With ``check``, both splits pass the pre-flight check (``flona.data.preflight``) when the
-    module is built."""
+    frames augmented (``LocalizerFrames``). With ``check``, both splits pass the pre-flight check
+    (``flona.data.preflight``) when the module is built."""
 
     def __init__(self, root: str | Path, image_size: int = 224, batch_size: int = 32, num_workers: int = 2,
                  columns: int = 40, fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0,

@@ -107,10 +107,10 @@ class TableMatcher:
         l1 = self.ray_l1(depths)
         true, seen = float(l1[r, c, o]), l1[np.isfinite(l1)].astype(np.float64)
         low = seen.min()
-        lam = np.asarray(candidates, dtype=np.float64)
-        # log sum exp(-L1 / lam), shifted by the smallest L1 for stability
-        lse = -low / lam + np.log(np.exp(-(seen[None, :] - low) / lam[:, None]).sum(axis=1))
-        return true / lam + lse
+        excess = seen - low
+        # log sum exp(-L1 / lam), shifted by the smallest L1 for stability; one candidate at a time keeps
+        # memory at one table's worth (validation runs this per frame)
+        return np.array([(true - low) / lam + np.log(np.exp(-excess / lam).sum()) for lam in candidates])
 
     def localize(self, depths: np.ndarray) -> np.ndarray:
         """(N,) column depths -> (3,) most likely pose [x, y, yaw] (metres, radians)."""
