@@ -4,7 +4,8 @@ import pytest
 from flona.map_frame import MapFrame
 from flona.planning.astar import astar
 from flona.planning.grid import PlanningGrid, free_space
-from flona.planning.paths import path_length, plan_path, resample
+from flona.planning.paths import path_length, plan_path, resample, shortcut
+from flona.planning.route import RouteGrid
 
 
 def _length(cells):
@@ -103,3 +104,61 @@ def test_plan_path_stays_free_and_is_shortcut():
     assert grid.is_free(dense).all()
     assert len(path) <= 4  # straight segments to the door corners and on
     assert path_length(path) < path_length(plan_path(grid, start, goal, smooth=False))
+
+
+def _segment_is_free(grid, a, b):
+    """The reference line check: np.linspace points every half pixel, one segment at a time."""
+    n = int(np.ceil(np.linalg.norm(b - a) / (0.5 * grid.frame.resolution))) + 1
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    return bool(grid.is_free(a * (1 - t) + b * t).all())
+
+
+def _farthest_visible(grid, points):
+    """The reference string pulling: from each kept point, the last later point it sees, tried one by one."""
+    kept, i = [points[0]], 0
+    while i < len(points) - 1:
+        j = len(points) - 1
+        while j > i + 1 and not _segment_is_free(grid, points[i], points[j]):
+            j -= 1
+        kept.append(points[j])
+        i = j
+    return np.array(kept)
+
+
+def test_shortcut_and_line_checks_match_one_segment_at_a_time():
+    rng = np.random.default_rng(3)
+    frame = MapFrame(300, 300, 0.01)
+    occ = np.full((300, 300), 255, np.uint8)
+    for r, c in rng.integers(20, 260, size=(14, 2)):
+        occ[r:r + 25, c:c + 25] = 0  # boxes
+    grid = PlanningGrid.from_free_space(free_space(occ, 0.05, 0.01), frame, 0.05)
+    a = np.array([-1.2, -1.2])
+    ends = rng.uniform(-1.4, 1.4, size=(40, 2))
+    ends[0] = a  # a zero-length segment
+    checked = grid.lines_are_free(a, ends)
+    assert checked.tolist() == [_segment_is_free(grid, a, e) for e in ends]
+    assert 0 < checked.sum() < len(ends)
+    compared = 0
+    while compared < 6:
+        s, g = rng.uniform(-1.4, 1.4, size=(2, 2))
+        cells = plan_path(grid, s, g, smooth=False) if grid.free[grid.to_cell(s)] and grid.free[grid.to_cell(g)] else None
+        if cells is not None:
+            assert np.array_equal(shortcut(grid, cells, block=4), _farthest_visible(grid, cells))
+            assert np.array_equal(shortcut(grid, cells), _farthest_visible(grid, cells))
+            compared += 1
+
+
+def test_route_grid_avoiding_goes_round_a_bump_where_there_is_room():
+    frame = MapFrame(300, 300, 0.01)
+    occ = np.full((300, 300), 255, np.uint8)
+    occ[[0, -1], :] = 0
+    occ[:, [0, -1]] = 0
+    grid = RouteGrid(occ, frame, radius=0.18, cell=0.05)
+    start, goal = np.array([-1.0, 0.0]), np.array([1.0, 0.0])
+    straight = grid.route(start, goal)
+    assert np.abs(straight[:, 1]).max() < 0.05
+    bumped = grid.avoiding(np.array([[0.0, 0.0]]), radius=0.3, weight=50.0)
+    around = bumped.route(start, goal)
+    assert np.linalg.norm(around[:, None] - np.array([0.0, 0.0]), axis=-1).min() >= 0.25
+    assert np.array_equal(grid.route(start, goal), straight)  # the scene's own grid is unchanged
+    assert (grid.avoiding(np.zeros((0, 2)), 0.3, 50.0).graph != grid.graph).nnz == 0

@@ -71,6 +71,18 @@ class PlanningGrid:
 
     def line_is_free(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Whether the segment a -> b (metres) stays on free fine pixels."""
-        n = int(np.ceil(np.linalg.norm(np.subtract(b, a)) / (0.5 * self.frame.resolution))) + 1
-        t = np.linspace(0.0, 1.0, n)[:, None]
-        return bool(self.is_free(np.asarray(a) * (1 - t) + np.asarray(b) * t).all())
+        return bool(self.lines_are_free(a, np.asarray(b, float)[None])[0])
+
+    def lines_are_free(self, a: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """(K,) bool: whether each segment from ``a`` ((2,) metres) to a row of ``ends`` ((K, 2) metres) stays
+        on free fine pixels, sampled every half pixel (``np.linspace``'s points, in one pass for all K)."""
+        a, ends = np.asarray(a, float), np.asarray(ends, float).reshape(-1, 2)
+        counts = np.ceil(np.linalg.norm(ends - a, axis=1) / (0.5 * self.frame.resolution)).astype(np.int64) + 1
+        offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        k = np.arange(counts.sum()) - np.repeat(offsets, counts)
+        step = np.repeat(1.0 / np.maximum(counts - 1, 1), counts)
+        t = k * step
+        t[(offsets + counts - 1)[counts > 1]] = 1.0  # linspace ends exactly at 1
+        t = t[:, None]
+        free = self.is_free(a * (1 - t) + np.repeat(ends, counts, axis=0) * t)
+        return np.logical_and.reduceat(free, offsets)

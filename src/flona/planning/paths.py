@@ -13,13 +13,20 @@ def path_length(points: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
 
 
-def shortcut(grid: PlanningGrid, points: np.ndarray) -> np.ndarray:
-    """Drop waypoints while the straight segment between the kept ones stays free (string pulling)."""
-    kept, i = [points[0]], 0
-    while i < len(points) - 1:
-        j = len(points) - 1
-        while j > i + 1 and not grid.line_is_free(points[i], points[j]):
-            j -= 1
+def shortcut(grid: PlanningGrid, points: np.ndarray, block: int = 32) -> np.ndarray:
+    """Drop waypoints while the straight segment between the kept ones stays free (string pulling): from
+    each kept point, the farthest later point it sees (the next point when it sees none further). The
+    candidates are checked ``block`` at a time from the far end, in one vectorised pass each."""
+    kept, i, last = [points[0]], 0, len(points) - 1
+    while i < last:
+        j, hi = i + 1, last
+        while hi >= i + 2:
+            candidates = np.arange(max(i + 2, hi - block + 1), hi + 1)
+            seen = candidates[grid.lines_are_free(points[i], points[candidates])]
+            if len(seen):
+                j = int(seen.max())
+                break
+            hi = int(candidates[0]) - 1
         kept.append(points[j])
         i = j
     return np.array(kept)

@@ -44,30 +44,38 @@ class RouteGrid:
         spare = (spare[1:-1, 1:-1] - 0.5) * self.grid.cell
         self.penalty = (clearance_weight * np.clip(1.0 - spare / clearance, 0.0, 1.0) if clearance > 0
                         else np.zeros_like(spare))
-        self.graph = self._graph(free, self.penalty)
+        self.centers = self.grid.cell_centers(self.cells)  # (n, 2) metres
+        self._edges = self._edge_list(free)
+        self.graph = self._graph(self.penalty[free])
         # regions as the graph connects them (no corner cutting): 0 off the free space, 1.. per region
         _, region = connected_components(self.graph, directed=False)
         self.labels = np.zeros(free.shape, np.int64)
         self.labels[free] = region + 1
         self._nearest: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
-    def _graph(self, free: np.ndarray, penalty: np.ndarray) -> sp.csr_matrix:
+    def _edge_list(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(E,) cell indices of both ends and the length in metres of every edge of the 8-connected graph of
+        the ``free`` cells, each pair once, no corner cutting. Kept, so that re-weighting needs no search."""
         h, w = free.shape
         r, c = np.nonzero(free)
-        rows, cols, weights = [], [], []
+        first, second, lengths = [], [], []
         for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
             r2, c2 = r + dr, c + dc
             ok = (r2 < h) & (c2 >= 0) & (c2 < w)
             ok[ok] = free[r2[ok], c2[ok]]
             if dr and dc:  # no corner cutting
                 ok[ok] = free[r[ok] + dr, c[ok]] & free[r[ok], c[ok] + dc]
-            a, b = (r[ok], c[ok]), (r2[ok], c2[ok])
-            length = np.hypot(dr, dc) * self.grid.cell
-            rows.append(self.index[a])
-            cols.append(self.index[b])
-            weights.append(length * (1.0 + 0.5 * (penalty[a] + penalty[b])))
+            first.append(self.index[r[ok], c[ok]])
+            second.append(self.index[r2[ok], c2[ok]])
+            lengths.append(np.full(int(ok.sum()), np.hypot(dr, dc) * self.grid.cell))
+        return np.concatenate(first), np.concatenate(second), np.concatenate(lengths)
+
+    def _graph(self, penalty: np.ndarray) -> sp.csr_matrix:
+        """The graph whose edges cost their length x (1 + the mean ``penalty`` ((n,) per cell) of their ends)."""
+        first, second, length = self._edges
+        weights = length * (1.0 + 0.5 * (penalty[first] + penalty[second]))
         n = len(self.cells)
-        return sp.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+        return sp.csr_matrix((weights, (first, second)), shape=(n, n))
 
     def avoiding(self, points: np.ndarray, radius: float, weight: float) -> "RouteGrid":
         """A copy whose cells within ``radius`` metres of ``points`` ((K, 2) metres: obstacles met on the way,
@@ -76,11 +84,8 @@ class RouteGrid:
         points = np.asarray(points, float).reshape(-1, 2)
         out = copy.copy(self)
         if len(points):
-            centers = self.grid.cell_centers(self.cells)
-            near = (np.linalg.norm(centers[:, None] - points[None], axis=-1) < radius).any(axis=1)
-            extra = np.zeros(self.grid.free.shape)
-            extra[tuple(self.cells[near].T)] = weight
-            out.graph = self._graph(self.grid.free, self.penalty + extra)
+            near = (((self.centers[:, None] - points[None]) ** 2).sum(-1) < radius ** 2).any(axis=1)
+            out.graph = self._graph(self.penalty[self.grid.free] + np.where(near, weight, 0.0))
         return out
 
     def _clip(self, xy: np.ndarray) -> tuple[int, int]:
@@ -119,7 +124,7 @@ class RouteGrid:
             node = int(pred[node])
         if chain[-1] != int(self.index[goal_cell]):  # cannot happen: both cells lie in one region of the graph
             raise RuntimeError("RouteGrid.route: the start's cell is not connected to the goal's")
-        points = np.concatenate([start[None], self.grid.cell_centers(self.cells[chain]), goal[None]])
+        points = np.concatenate([start[None], self.centers[chain], goal[None]])
         if not smooth:
             return points
         # the cell chain steps in 45 degree stairs: average them out (where that stays free), then cut
