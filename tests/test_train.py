@@ -11,7 +11,8 @@ from conftest import MICRO_WORLD
 from flona.config import compose
 from flona.train import train
 
-EXPERIMENTS = ["naive", "loc_gt", "loc_noisy", "loc_f3", "loc_diff_gt", "f3loc", "loc_astar_gt", "loc_astar_f3"]
+EXPERIMENTS = ["naive", "loc_gt", "loc_gt_paper", "loc_noisy", "loc_f3", "loc_diff_gt", "f3loc", "loc_astar_gt",
+               "loc_astar_f3", "route_gt"]
 
 # A model small enough to train in seconds on the micro world.
 TINY_MODEL = ["model.encoder.name=test_efficientnet", "model.d_model=64", "model.fusion.num_layers=1",
@@ -30,6 +31,13 @@ def test_every_experiment_composes(name):
     for entry in ("train", "evaluate"):
         cfg = compose(entry, [f"+experiment={name}"])
         assert cfg.experiment == name
+
+
+def test_recipes_sample_as_documented():
+    """The default recipe samples with DDIM in 3 steps, the paper's with DDPM in 10."""
+    for name, sampler in (("loc_gt", ("ddim", 3)), ("naive", ("ddim", 3)), ("loc_gt_paper", ("ddpm", 10))):
+        d = compose("train", [f"+experiment={name}"]).model.diffusion
+        assert (d.inference, d.num_inference_steps) == sampler, name
 
 
 def test_fast_dev_run(micro_world, tmp_path):

@@ -52,6 +52,7 @@ class RouteGrid:
         self.labels = np.zeros(free.shape, np.int64)
         self.labels[free] = region + 1
         self._nearest: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._towards: dict[int, np.ndarray] = {}  # goal cell index -> Dijkstra predecessors (the last few goals)
 
     def _edge_list(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(E,) cell indices of both ends and the length in metres of every edge of the 8-connected graph of
@@ -86,7 +87,17 @@ class RouteGrid:
         if len(points):
             near = (((self.centers[:, None] - points[None]) ** 2).sum(-1) < radius ** 2).any(axis=1)
             out.graph = self._graph(self.penalty[self.grid.free] + np.where(near, weight, 0.0))
+            out._towards = {}
         return out
+
+    def _predecessors(self, goal: int) -> np.ndarray:
+        """(n,) each cell's next cell towards cell ``goal`` (-9999 at the goal and off its region). Kept for the
+        last 8 goals: an agent re-plans to the same goal at every step of an episode."""
+        if goal not in self._towards:
+            if len(self._towards) >= 8:
+                self._towards.pop(next(iter(self._towards)))
+            _, self._towards[goal] = dijkstra(self.graph, directed=False, indices=goal, return_predecessors=True)
+        return self._towards[goal]
 
     def _clip(self, xy: np.ndarray) -> tuple[int, int]:
         rows, cols = self.grid.frame.world_to_index(np.asarray(xy, float))
@@ -117,7 +128,7 @@ class RouteGrid:
                 return None
         goal_cell = self.snap(goal)
         start_cell = self.snap(start, int(self.labels[goal_cell]))
-        _, pred = dijkstra(self.graph, directed=False, indices=int(self.index[goal_cell]), return_predecessors=True)
+        pred = self._predecessors(int(self.index[goal_cell]))
         node, chain = int(self.index[start_cell]), []
         while node >= 0:
             chain.append(node)
