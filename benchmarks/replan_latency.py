@@ -1,6 +1,6 @@
 """FloDiff re-planning latency and rate, stage by stage, with and without the encodings kept between re-plans.
 
-    python benchmarks/replan_latency.py [--ckpt PATH] [--samples 1 2 8 30] [--batches 1 16] [--ddim 5 3]
+    python benchmarks/replan_latency.py [--ckpt PATH] [--samples 1 2 8 30] [--batches 1 16] [--ddpm 3] [--ddim 3]
                                         [--repeats 3] [--threads 2] [--clock wall|cpu] [--compile]
                                         [--accuracy DATA_ROOT]
 
@@ -23,16 +23,16 @@ in three ways of feeding the policy:
 
 Each stage's time is the fastest of ``--repeats`` runs (the machine may be shared: the fastest is the code's
 own cost) and ``e2e`` the fastest end-to-end re-plan (the encoders on the new frames, then
-``predict_action_chunk``). ``--ddim k`` adds DDIM with k steps (``evaluation.sampler=ddim
-evaluation.diffusion_steps=k``) next to the model's own sampler. ``--clock wall`` (default) times
-latency; ``--clock cpu`` times the process's CPU time instead, which a busy machine does not inflate
-(with ``--threads 1`` it is the single-core latency of an idle machine; with more threads it adds
-up the threads). After the table: no_grad vs inference mode,
+``predict_action_chunk``). ``--ddpm k`` and ``--ddim k`` add DDPM and DDIM with k steps
+(``evaluation.sampler=ddpm|ddim evaluation.diffusion_steps=k``) next to the model's own sampler.
+``--clock wall`` (default) times latency; ``--clock cpu`` times the process's CPU time instead, which a
+busy machine does not inflate (with ``--threads 1`` it is the single-core latency of an idle machine; with
+more threads it adds up the threads). After the table: no_grad vs inference mode,
 channels-last encoders vs not, bfloat16 autocast (for information: other numerics, not used), and with
 ``--compile`` the U-Net under torch.compile (compile time and step time, to see whether it pays back
 within an evaluation). ``--accuracy DATA_ROOT`` (with ``--ckpt``) prints what fewer steps cost offline: the
 ADE / FDE (m) of the chunks (2 samples averaged) against the expert on 128 validation samples of that
-dataset, for each sampler and for DDPM with the same step counts.
+dataset, for each sampler.
 """
 
 from __future__ import annotations
@@ -238,7 +238,8 @@ def main() -> None:
     parser.add_argument("--samples", type=int, nargs="+", default=[1, 2, 8, 30])
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16],
                         help="observations per re-plan (16: evaluation.policy_batch_size)")
-    parser.add_argument("--ddim", type=int, nargs="*", default=[5, 3], help="DDIM step counts to add")
+    parser.add_argument("--ddpm", type=int, nargs="*", default=[3], help="DDPM step counts to add")
+    parser.add_argument("--ddim", type=int, nargs="*", default=[3], help="DDIM step counts to add")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2, help="intra-op threads")
     parser.add_argument("--clock", choices=list(CLOCKS), default="wall", help="wall: latency; cpu: CPU time")
@@ -253,7 +254,8 @@ def main() -> None:
     t0 = time.perf_counter()
     policy = load_policy(args.ckpt)
     own = (policy.diffusion_cfg.inference, policy.diffusion_cfg.num_inference_steps)
-    samplers = [own] + [("ddim", k) for k in args.ddim if ("ddim", k) != own]
+    added = [("ddpm", k) for k in args.ddpm] + [("ddim", k) for k in args.ddim]
+    samplers = [own] + [s for i, s in enumerate(added) if s != own and s not in added[:i]]
     print(f"model: {args.ckpt or 'default loc_gt (random weights)'}, {policy.hparams.encoder['name']} at "
           f"{policy.image_size} px, C+1 = {policy.context_size + 1} frames, horizon {policy.horizon}, "
           f"floor plan token from {policy.plan_token_source}; {torch.get_num_threads()} threads, {args.clock} clock")
@@ -293,7 +295,7 @@ def main() -> None:
               + ", ".join(f"B={b} {s} samples {r:.2f}x" for b, s, r in pairs))
     tricks(policy, args.repeats, args.compile)
     if args.accuracy:
-        accuracy(policy, args.accuracy, samplers + [("ddpm", k) for _, k in samplers[1:]])
+        accuracy(policy, args.accuracy, samplers)
     print(f"(total {time.perf_counter() - t0:.0f} s)")
 
 

@@ -34,8 +34,8 @@ def test_every_experiment_composes(name):
 
 
 def test_recipes_sample_as_documented():
-    """The default recipe samples with DDIM in 3 steps, the paper's with DDPM in 10."""
-    for name, sampler in (("loc_gt", ("ddim", 3)), ("naive", ("ddim", 3)), ("loc_gt_paper", ("ddpm", 10))):
+    """The default recipe samples with DDPM in 3 steps, the paper's in all 10."""
+    for name, sampler in (("loc_gt", ("ddpm", 3)), ("naive", ("ddpm", 3)), ("loc_gt_paper", ("ddpm", 10))):
         d = compose("train", [f"+experiment={name}"]).model.diffusion
         assert (d.inference, d.num_inference_steps) == sampler, name
 

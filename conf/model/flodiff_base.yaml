@@ -58,8 +58,8 @@ diffusion:
   num_train_timesteps: 10
   beta_schedule: squaredcos_cap_v2
   clip_sample: true
-  inference: ddim        # ddpm | ddim; paper: ddpm in 10 steps (+experiment=loc_gt_paper)
-  num_inference_steps: 3 # DDIM 3 costs no success on the default world and re-plans 2.5x faster than DDPM 10
+  inference: ddpm        # ddpm | ddim (deterministic: a worse single sample here, val ADE 0.124 vs 0.097 m)
+  num_inference_steps: 3 # of num_train_timesteps (t = 6, 3, 0); val ADE as with all 10 (paper: 10, loc_gt_paper)
 loss_weights:
   diffusion: 1.0         # authors' code: 0.999
   distance: 0.001

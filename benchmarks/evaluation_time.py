@@ -1,0 +1,108 @@
+"""Evaluation time: a Loc-FloDiff checkpoint's default evaluation against the re-planning it replaced.
+
+    python benchmarks/evaluation_time.py --ckpt <loc_gt run>/checkpoints/last.ckpt [--root data/small]
+                                         [--episodes 240] [--settings reencode ddpm10 ddpm3]
+
+Runs ``flona.evaluate`` (+experiment=loc_gt, GT pose, paper protocol, seed 0, bump memory) on the same first
+``--episodes`` test episodes in each setting and prints the wall time, episodes per minute, the speed-up over
+the first setting, and SR [95 %] / SPL at tau_c = 50, tau_d = 0.3 m:
+
+- ``reencode``: every plan encodes its C+1 frames and the floor plan again (the policy's image inputs, as the
+  agent did before it kept tokens), DDPM in 10 steps, 2 samples per plan (that evaluation's defaults);
+- ``ddpm10``: the agent keeps frame and floor-plan tokens; DDPM in 10 steps, 8 samples per plan;
+- ``ddpm3``: the same with DDPM in 3 of its 10 steps (t = 6, 3, 0: the default recipe's sampler);
+- ``ddim3``: DDIM in 3 steps (not run unless named).
+
+Each setting writes a full run dir (under a temporary folder, removed after). Run it on a quiet machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import flona.evaluate as evaluate_module
+from flona.config import compose
+from flona.evaluation.agents import FloDiffAgent
+
+SETTINGS = {
+    "reencode": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=10", "evaluation.num_samples=2"],
+    "ddpm10": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=10", "evaluation.num_samples=8"],
+    "ddpm3": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
+    "ddim3": ["evaluation.sampler=ddim", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
+}
+
+
+class ReencodingAgent(FloDiffAgent):
+    """The FloDiff agent encoding every frame and the floor plan at every plan (``obs_images`` and
+    ``floor_plan`` in the batch instead of the kept tokens); the same bump memory and route cue."""
+
+    @classmethod
+    def like(cls, agent: FloDiffAgent) -> "ReencodingAgent":
+        return cls(agent.policy, agent.context_size, agent.image_size, agent.num_samples, agent.device,
+                   agent.policy_batch_size, agent.restart_after_turn, agent.bumps.radius, agent.bumps.weight)
+
+    def batch(self, observations):
+        import torch
+
+        rows = []
+        for o in observations:
+            frames = [self.inputs.frame(image) for image in [*o.recent_frames, o.image][-(self.context_size + 1):]]
+            frames = [frames[0]] * (self.context_size + 1 - len(frames)) + frames  # the oldest repeated
+            rows.append({"obs_images": np.stack(frames),
+                         **self.inputs.without_frames(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal,
+                                                      route_grid=self.bumps.route_grid(o))})
+        return {key: torch.from_numpy(np.stack([r[key] for r in rows])) for key in rows[0]}
+
+
+def run(setting: str, ckpt: str, root: str, episodes: int, out: Path) -> dict:
+    make_agent = evaluate_module.make_agent
+    if setting == "reencode":
+        evaluate_module.make_agent = lambda cfg: ReencodingAgent.like(make_agent(cfg))
+    try:
+        cfg = compose("evaluate", ["+experiment=loc_gt", f"ckpt_path={ckpt}", f"data.root={root}",
+                                   f"evaluation.max_episodes={episodes}", "evaluation.plots=0",
+                                   "evaluation.progress=false", "logger=none", f"run_dir={out / setting}",
+                                   *SETTINGS[setting]])
+        t = time.perf_counter()
+        with contextlib.redirect_stdout(io.StringIO()):  # its tables: the summary below has them
+            evaluate_module.evaluate(cfg)
+        seconds = time.perf_counter() - t
+    finally:
+        evaluate_module.make_agent = make_agent
+    metrics = json.loads((out / setting / "metrics.json").read_text())
+    return {"seconds": seconds, "episodes": metrics["episodes"], "sr": metrics["sr"]["0.3"]["50"],
+            "sr_ci": metrics["sr_ci"]["0.3"]["50"], "spl": metrics["spl"]["0.3"]["50"]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ckpt", required=True, help="a Loc-FloDiff(GT) checkpoint (+experiment=loc_gt)")
+    parser.add_argument("--root", default="data/small", help="the world whose test episodes are rolled out")
+    parser.add_argument("--episodes", type=int, default=240, help="the first this many test episodes")
+    parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=["reencode", "ddpm10", "ddpm3"])
+    args = parser.parse_args()
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for setting in args.settings:
+            rows[setting] = run(setting, args.ckpt, args.root, args.episodes, Path(tmp))
+            r = rows[setting]
+            print(f"{setting}: {r['seconds'] / 60:.2f} min, SR {r['sr']:.1f}", flush=True)
+    base = rows[args.settings[0]]["seconds"]
+    print(f"\n{'setting':<10} {'episodes':>8} {'minutes':>8} {'episodes/min':>12} {'speed-up':>8}  "
+          "SR @ 50 [95 %] / SPL")
+    for setting, r in rows.items():
+        lo, hi = r["sr_ci"]
+        print(f"{setting:<10} {r['episodes']:>8} {r['seconds'] / 60:>8.2f} {60 * r['episodes'] / r['seconds']:>12.1f} "
+              f"{base / r['seconds']:>7.2f}x  {r['sr']:.1f} [{lo:.1f}, {hi:.1f}] / {r['spl']:.1f}")
+
+
+if __name__ == "__main__":
+    main()
