@@ -1,0 +1,37 @@
+# The default world on this kind of machine (2 CPU cores): about 140 minutes end to end, estimated from the
+# README's measurements (not run end to end yet):
+#   worlds: the 0.85 m world 5.7 min (0 if data/small is there) + the 1.70 m world 5.7 min
+#   training (two jobs at a time): Loc-FloDiff 10 epochs ~25 min, Naive 6 ~15 min, Loc-Diff 6 ~13 min,
+#     two localizers of 4 epochs ~8.5 min each: ~70 min of work
+#   evaluation, 240 episodes a method: Loc-A* 2 x ~1-3 min, FloDiff with the true or a noisy pose 5 x ~5 min,
+#     with a localizer's pose 2 x ~8 min, two localizer evaluations ~2 min each: ~50 min of work
+name: quick               # jobs live in ${paths.output_dir}/study/<name>/jobs: a later run of the same name reuses them
+world: small              # world preset of every job
+world_overrides: []       # world.<key>=... given to every job (and to the generator)
+data_root: ${paths.data_dir}/small            # the 0.85 m world (generated there unless it exists)
+high_camera:              # the camera-height study (Table A1): the same world seen from higher up
+  height: 1.7             # metres
+  data_root: ${paths.data_dir}/small_h170
+seed: 0                   # of the worlds, trainings and evaluations
+launcher: local_parallel  # hydra/launcher of every multirun: basic (one job after the other) | local_parallel
+#                           (joblib, hydra.launcher.n_jobs at a time) | cluster (SLURM through submitit)
+launcher_overrides: [hydra.launcher.n_jobs=2]   # e.g. [hydra.launcher.partition=gpu] for cluster
+logger: default           # logger group of every job: csv | default (CSV + TensorBoard) | all (+ wandb offline)
+generate_overrides: [workers=1]   # two worlds at a time, one process each
+experiments:              # the experiment behind each role (loc_gt_paper: the paper's recipe)
+  loc_gt: loc_gt
+  naive: naive
+  loc_diff: loc_diff_gt
+train:                    # overrides of the trainings
+  policy: []              # every FloDiff training (Loc-FloDiff, Naive, Loc-Diff)
+  loc_gt: [trainer.max_epochs=10]
+  naive: [trainer.max_epochs=6]
+  loc_diff: [trainer.max_epochs=6]
+  localizer: [trainer.max_epochs=4]   # both localizers (0.85 m and 1.70 m)
+evaluate:
+  episodes: 240           # test episodes per method (evaluation.max_episodes; null: all), spread over the test scenes
+  plots: 4                # episodes drawn over their floor plans per method
+  navigation: [evaluation.workers=0]   # overrides of every rollout evaluation
+  localizer: []           # overrides of the localizer evaluations (localization.*)
+noise_levels: [0.1, 0.3, 0.5]   # metres of Gaussian pose noise (Table 3)
+headline: {tau_d: "0.3", tau_c: "50"}   # the cell the orderings and the paper's numbers refer to

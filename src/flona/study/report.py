@@ -1,0 +1,111 @@
+"""Running a study stage by stage and writing its ``report.md`` (tables, orderings, figures, stage times)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from flona.errors import ConfigError
+from flona.io import atomic_write_json, atomic_write_text
+from flona.runs import resolve_run_dir
+from flona.study import figures, tables
+from flona.study.jobs import launch_stage
+from flona.study.plan import STAGES, Plan, build_plan
+
+LAUNCHERS = ("basic", "local_parallel", "cluster")
+STAGES_HEADING = "## Stages and jobs"  # the last section: the only one that differs between runs of one study
+
+
+def _check(cfg: DictConfig) -> None:
+    s = cfg.study
+    if s.launcher not in LAUNCHERS:
+        raise ConfigError(f"study.launcher must be one of {list(LAUNCHERS)}, got {s.launcher!r}")
+    if not s.noise_levels or any(float(v) <= 0 for v in s.noise_levels):
+        raise ConfigError(f"study.noise_levels: give one or more noise stds > 0 (metres), got {list(s.noise_levels)}")
+    if s.evaluate.episodes is not None and int(s.evaluate.episodes) < 1:
+        raise ConfigError(f"study.evaluate.episodes must be >= 1 or null (all), got {s.evaluate.episodes}")
+
+
+def _read(path: Path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def load_results(plan: Plan) -> dict:
+    """Method key -> its metrics.json (or localization_metrics.json) dict."""
+    return {m: _read(job.run_dir(plan.jobs_dir) / job.outputs[0]) for m, job in plan.methods.items()}
+
+
+def run_study(cfg: DictConfig) -> dict:
+    """Run every stage of ``cfg.study`` (reusing finished jobs) and write ``report.md`` into the run dir;
+    returns ``{"report": path, "orderings": {claim: verdict}, "seconds": {stage: seconds of this run}}``."""
+    _check(cfg)
+    run_dir = resolve_run_dir(cfg)
+    s = cfg.study
+    work = Path(cfg.paths.output_dir).resolve() / "study" / str(s.name)
+    plan = build_plan(cfg, work / "jobs")
+    times_file = work / "stage_seconds.json"
+    total = _read(times_file) if times_file.is_file() else {}
+    runs = []
+    for stage in STAGES:
+        start = time.perf_counter()
+        ran = launch_stage(stage, plan.stages[stage], plan.jobs_dir, work / "logs", str(s.launcher),
+                           [str(o) for o in s.launcher_overrides])
+        seconds = time.perf_counter() - start
+        total[stage] = total.get(stage, 0.0) + seconds if ran else total.get(stage, 0.0)
+        atomic_write_json(times_file, total)
+        runs.append((stage, len(plan.stages[stage]), len(ran), seconds))
+        print(f"study {s.name}: stage {stage}: {len(ran)} of {len(plan.stages[stage])} jobs run ({seconds:.0f} s)")
+    start = time.perf_counter()
+    results = load_results(plan)
+    headline = {"tau_d": str(s.headline.tau_d), "tau_c": str(s.headline.tau_c)}
+    text = report_text(cfg, plan, results, headline, run_dir)
+    runs.append(("report", 1, 1, time.perf_counter() - start))
+    text += stages_section(runs, total, plan)
+    path = run_dir / "report.md"
+    atomic_write_text(path, text)
+    print(f"report: {path}")
+    verdicts = {claim: v for claim, _, _, v in tables.orderings(results, headline)}
+    return {"report": path, "orderings": verdicts, "seconds": {stage: sec for stage, _, _, sec in runs}}
+
+
+def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, run_dir: Path) -> str:
+    """report.md up to the stages section; draws the figures into ``run_dir/figures``."""
+    s = cfg.study
+    d, c = headline["tau_d"], headline["tau_c"]
+    fig_dir = run_dir / "figures"
+    episodes = results["loc_gt"]["episodes"]
+    tau_c_fig = figures.sr_against_tau_c(results, d, fig_dir / "sr_against_tau_c.png")
+    noise_fig = figures.sr_against_noise(results, d, c, fig_dir / "sr_against_noise.png")
+    paths = figures.copy_path_plots({m: j.run_dir(plan.jobs_dir) for m, j in plan.methods.items()
+                                     if m in (*tables.TABLE1, "loc_diff")}, fig_dir)
+    lines = [f"# The study `{s.name}`: the paper's tables on world `{s.world}`", "",
+             f"{episodes} test episodes per method (seed {s.seed}); 95 % intervals in brackets (SR: Wilson, SPL: "
+             "normal). The paper's numbers (FloNa, AAAI 2025) are for its benchmark (Gibson, 500 episodes), so "
+             "compare orderings, not values.", "",
+             "## Table 1: success rate and SPL", "", tables.table1(results, headline),
+             "## Table 2: collisions", "", tables.table2(results),
+             "## Table 3: pose noise", "", tables.table3(results, headline),
+             "## Table A1: the localizer's camera height", "", tables.tableA1(results, headline),
+             "## Table A2: Loc-Diff vs Loc-FloDiff", "", tables.tableA2(results, headline),
+             "## The paper's orderings", "", tables.orderings_table(results, headline),
+             "## Figures", "",
+             f"![SR against tau_c](figures/{tau_c_fig.name})", "",
+             f"![SR against pose noise](figures/{noise_fig.name})", ""]
+    for m, p in paths.items():
+        lines += [f"Agent paths over the floor plan, {tables.NAMES[m]} (its first episodes; expert and agent, "
+                  f"collisions marked):", "", f"![{tables.NAMES[m]}](figures/{p.name})", ""]
+    return "\n".join(lines) + "\n"
+
+
+def stages_section(runs: list[tuple[str, int, int, float]], total: dict, plan: Plan) -> str:
+    rows = [f"| {stage} | {n} | {ran} | {n - ran if stage != 'report' else 0} | {sec / 60:.1f} | "
+            f"{total.get(stage, sec) / 60:.1f} |" for stage, n, ran, sec in runs]
+    jobs = [f"- `{job.key}` ({job.entry})" for stage in STAGES for job in plan.stages[stage]]
+    return "\n".join([STAGES_HEADING, "",
+                      "| stage | jobs | run now | reused | minutes now | minutes over all runs of this study |",
+                      "|---|---|---|---|---|---|", *rows, "",
+                      f"Jobs (run dirs under `{plan.jobs_dir}`; logs of each stage in `{plan.jobs_dir.parent / 'logs'}`):",
+                      "", *jobs]) + "\n"
