@@ -1,0 +1,111 @@
+"""``python -m flona.study``: the jobs of every preset compose, the ordering rule, bad input, the smoke study
+end to end and its resumption after ``kill -9``."""
+
+import re
+import subprocess
+import sys
+
+import pytest
+from hydra.errors import ConfigCompositionException
+
+from flona.config import compose
+from flona.errors import ConfigError
+from flona.study import run_study
+from flona.study.jobs import StudyJobError
+from flona.study.plan import build_plan
+from flona.study.report import STAGES_HEADING
+from flona.study.tables import Estimate, verdict
+from test_resume import kill_once
+
+SECTIONS = ["## Table 1", "## Table 2", "## Table 3", "## Table A1", "## Table A2", "## The paper's orderings",
+            "## Figures", STAGES_HEADING]
+
+
+def study_overrides(tmp_path, data_dir, *extra):
+    return ["study=smoke", f"paths.data_dir={data_dir}", f"paths.output_dir={tmp_path / 'outputs'}", *extra]
+
+
+def comparable(report: str) -> str:
+    """The report without its last section (stage times and job run dirs), the one part that differs between
+    runs."""
+    return report.split(STAGES_HEADING)[0]
+
+
+@pytest.fixture(scope="module")
+def smoke_study(tmp_path_factory):
+    """(report dir, data dir) of one uninterrupted smoke study."""
+    tmp = tmp_path_factory.mktemp("study")
+    data = tmp_path_factory.mktemp("study_data")
+    result = run_study(compose("study", [*study_overrides(tmp, data), f"run_dir={tmp / 'report'}"]))
+    return result["report"].parent, data
+
+
+def test_ordering_rule_reads_the_intervals():
+    a, b = Estimate(60.0, 52.0, 68.0), Estimate(40.0, 32.0, 48.0)
+    assert verdict(a, b) == "holds"
+    assert verdict(b, a) == "does not hold"
+    assert verdict(a, Estimate(50.0, 42.0, 58.0)) == "undecided"
+    assert verdict(a, Estimate(52.0, 44.0, 52.0)) == "undecided"  # touching intervals decide nothing
+
+
+@pytest.mark.parametrize("preset", ["smoke", "quick", "paper"])
+def test_every_job_of_every_preset_composes(preset, tmp_path):
+    for logger in ("csv", "all"):
+        plan = build_plan(compose("study", [f"study={preset}", f"study.logger={logger}"]), tmp_path)
+        jobs = [j for stage in plan.stages.values() for j in stage]
+        assert len({j.key for j in jobs}) == len(jobs) == 19
+        for job in jobs:
+            cfg = compose(job.entry, list(job.overrides))
+            if logger == "all" and job.entry != "generate":
+                assert cfg.logger.wandb.group == f"study_{preset}"
+
+
+def test_bad_input_is_said_clearly(tmp_path):
+    run = subprocess.run([sys.executable, "-m", "flona.study", "study=nope", f"hydra.run.dir={tmp_path}"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and run.stderr.startswith("error:") and "nope" in run.stderr
+    assert "Traceback" not in run.stderr
+    with pytest.raises(ConfigCompositionException):
+        compose("study", ["study.no_such_key=1"])
+    with pytest.raises(ConfigError, match="study.launcher"):
+        run_study(compose("study", ["study=smoke", "study.launcher=slurm", f"run_dir={tmp_path}"]))
+
+
+@pytest.mark.slow
+def test_smoke_study_writes_every_table_and_figure(smoke_study):
+    report_dir, _ = smoke_study
+    report = (report_dir / "report.md").read_text()
+    positions = [report.index(s) for s in SECTIONS]
+    assert positions == sorted(positions)
+    verdicts = re.findall(r"\| \*\*(holds|does not hold|undecided)\*\* \|$", report, re.MULTILINE)
+    assert len(verdicts) == 11  # one row per ordering
+    figures = ["sr_against_tau_c.png", "sr_against_noise.png",
+               *[f"paths_{m}.png" for m in ("loc_astar_f3", "loc_astar_gt", "naive", "loc_f3", "loc_gt", "loc_diff")]]
+    for name in figures:
+        assert (report_dir / "figures" / name).stat().st_size > 1000 and f"(figures/{name})" in report
+
+
+@pytest.mark.slow
+def test_a_failed_job_is_named_with_its_run_dir_and_log(smoke_study, tmp_path):
+    _, data = smoke_study  # its worlds: the study goes straight to the training that fails
+    cfg = compose("study", study_overrides(tmp_path, data, "study.train.loc_gt=['trainer.no_such_key=1']",
+                                           f"run_dir={tmp_path / 'report'}"))
+    with pytest.raises(StudyJobError, match=r"study job train_loc_gt-\w+ did not finish.*run dir .*log .*training.log"):
+        run_study(cfg)
+
+
+@pytest.mark.slow
+def test_study_killed_anywhere_continues_to_the_same_report(smoke_study, tmp_path):
+    reference_dir, data = smoke_study
+    cmd = [sys.executable, "-m", "flona.study", *study_overrides(tmp_path, data), f"hydra.run.dir={tmp_path / 'r'}"]
+    jobs = tmp_path / "outputs" / "study" / "smoke" / "jobs"
+    kill_once(cmd, tmp_path, lambda: any(jobs.glob("train_*/train_metrics.json")), timeout=240)
+    finished = sorted(p.parent.name for p in jobs.glob("train_*/train_metrics.json"))
+    assert 0 < len(finished) < 5 and not (tmp_path / "r" / "report.md").exists()
+    kept = {p: p.stat().st_mtime_ns for name in finished for p in (jobs / name / "checkpoints").iterdir()}
+    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert f"stage training: {5 - len(finished)} of 5 jobs run" in run.stdout
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # the finished trainings were reused
+    report = (tmp_path / "r" / "report.md").read_text()
+    assert comparable(report) == comparable((reference_dir / "report.md").read_text())
