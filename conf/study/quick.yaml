@@ -16,7 +16,7 @@ seed: 0                   # of the worlds, trainings and evaluations
 launcher: local_parallel  # hydra/launcher of every multirun: basic (one job after the other) | local_parallel
 #                           (joblib, hydra.launcher.n_jobs at a time) | cluster (SLURM through submitit)
 launcher_overrides: [hydra.launcher.n_jobs=2]   # e.g. [hydra.launcher.partition=gpu] for cluster
-logger: default           # logger group of every job: csv | default (CSV + TensorBoard) | all (+ wandb offline)
+logger: all               # logger group of every job: csv | default (CSV + TensorBoard) | all (+ wandb offline)
 generate_overrides: [workers=1]   # two worlds at a time, one process each
 experiments:              # the experiment behind each role (loc_gt_paper: the paper's recipe)
   loc_gt: loc_gt

@@ -107,5 +107,6 @@ def stages_section(runs: list[tuple[str, int, int, float]], total: dict, plan: P
     return "\n".join([STAGES_HEADING, "",
                       "| stage | jobs | run now | reused | minutes now | minutes over all runs of this study |",
                       "|---|---|---|---|---|---|", *rows, "",
-                      f"Jobs (run dirs under `{plan.jobs_dir}`; logs of each stage in `{plan.jobs_dir.parent / 'logs'}`):",
+                      f"Jobs (run dirs under `{plan.jobs_dir}`; each stage's log in "
+                      f"`{plan.jobs_dir.parent / 'logs'}`):",
                       "", *jobs]) + "\n"

@@ -21,7 +21,8 @@ TABLE1 = ("loc_astar_f3", "loc_astar_gt", "naive", "loc_f3", "loc_gt")
 # The paper's numbers (FACTS 1): SR, SPL (%) at tau_d = 0.3 m, tau_c = 50.
 PAPER_TABLE1 = {"loc_astar_f3": (0.6, 0.60), "loc_astar_gt": (29.4, 29.3), "naive": (15.6, 7.31),
                 "loc_f3": (20.6, 9.98), "loc_gt": (68.4, 53.4)}
-PAPER_TABLE2 = {"loc_astar_gt": {"10": 6.03, "30": 16.21, "50": 25.65}, "loc_gt": {"10": 6.44, "30": 15.57, "50": 22.45}}
+PAPER_TABLE2 = {"loc_astar_gt": {"10": 6.03, "30": 16.21, "50": 25.65},
+                "loc_gt": {"10": 6.44, "30": 15.57, "50": 22.45}}
 PAPER_TABLE3 = {0.0: (68.4, 53.4), 0.1: (26.0, 10.8), 0.3: (20.0, 8.21), 0.5: (24.0, 12.2)}
 PAPER_A1 = {"localizer_h085": 21.8, "localizer_h170": 20.6}   # SR of Loc-FloDiff with F3* / off-the-shelf F3Loc
 PAPER_A2 = {"loc_diff": {"50": 63.0, "inf": 51.1}, "loc_gt": {"50": 68.4, "inf": 75.8}}
