@@ -31,7 +31,7 @@ train:                    # overrides of the trainings
 evaluate:
   episodes: 240           # test episodes per method (evaluation.max_episodes; null: all), spread over the test scenes
   plots: 4                # episodes drawn over their floor plans per method
-  navigation: [evaluation.workers=0]   # overrides of every rollout evaluation
+  navigation: []          # overrides of every rollout evaluation (e.g. evaluation.workers=2)
   localizer: []           # overrides of the localizer evaluations (localization.*)
 noise_levels: [0.1, 0.3, 0.5]   # metres of Gaussian pose noise (Table 3)
 headline: {tau_d: "0.3", tau_c: "50"}   # the cell the orderings and the paper's numbers refer to

@@ -3,8 +3,8 @@
 Methods (the keys the tables read):
 - ``loc_astar_f3``, ``loc_astar_gt``, ``naive``, ``loc_f3``, ``loc_gt``: Table 1 and 2;
 - ``noise_<std>``: Loc-FloDiff(GT) with Gaussian pose noise (Table 3);
-- ``loc_f3_h170``: Loc-FloDiff with the localizer trained at the higher camera; ``localizer_h085``,
-  ``localizer_h170``: both localizers' offline evaluation on the 0.85 m world (Table A1);
+- ``loc_f3_high``: Loc-FloDiff with the localizer trained at the higher camera; ``localizer_base``,
+  ``localizer_high``: both localizers' offline evaluation on the 0.85 m world (Table A1);
 - ``loc_diff``: Loc-Diff(GT) (Table A2).
 """
 
@@ -47,9 +47,9 @@ def build_plan(cfg: DictConfig, jobs_dir: Path) -> Plan:
         return [f"+logger.wandb.group=study_{s.name}", f"logger.wandb.name={label}", "+logger.wandb.tags=[study]"]
 
     gen = _list(s.generate_overrides)
-    worlds = [Job("world_h085", "generate", (*world, *paths, f"seed={s.seed}", f"out_dir={root}", *gen),
+    worlds = [Job("world_base", "generate", (*world, *paths, f"seed={s.seed}", f"out_dir={root}", *gen),
                   (f"{root}/trav_maps/floor_shapes.npy",)),
-              Job("world_h170", "generate", (*world, height, *paths, f"seed={s.seed}",
+              Job("world_high", "generate", (*world, height, *paths, f"seed={s.seed}",
                       f"out_dir={high_root}", *gen),
                   (f"{high_root}/trav_maps/floor_shapes.npy",))]
 
@@ -61,8 +61,8 @@ def build_plan(cfg: DictConfig, jobs_dir: Path) -> Plan:
     trained = {role: train(f"train_{role}", s.experiments[role], f"data.root={root}", *policy, *_list(s.train[role]))
                for role in ("loc_gt", "naive", "loc_diff")}
     localizer = _list(s.train.localizer)
-    localizers = {"h085": train("train_localizer_h085", "f3loc", f"data.root={root}", *localizer),
-                  "h170": train("train_localizer_h170", "f3loc", f"data.root={high_root}", height, *localizer)}
+    localizers = {"base": train("train_localizer_base", "f3loc", f"data.root={root}", *localizer),
+                  "high": train("train_localizer_high", "f3loc", f"data.root={high_root}", height, *localizer)}
     ckpt = {k: str(j.run_dir(jobs_dir) / LAST_CKPT) for k, j in {**trained, **localizers}.items()}
 
     navigation = [f"evaluation.max_episodes={'null' if s.evaluate.episodes is None else s.evaluate.episodes}",
@@ -76,18 +76,18 @@ def build_plan(cfg: DictConfig, jobs_dir: Path) -> Plan:
                                        *extra, *logged(label)), outputs)
 
     methods = {
-        "loc_astar_f3": evaluate("loc_astar_f3", "loc_astar_f3", f"pose.checkpoint={ckpt['h085']}"),
+        "loc_astar_f3": evaluate("loc_astar_f3", "loc_astar_f3", f"pose.checkpoint={ckpt['base']}"),
         "loc_astar_gt": evaluate("loc_astar_gt", "loc_astar_gt"),
         "naive": evaluate("naive", s.experiments.naive, f"ckpt_path={ckpt['naive']}"),
-        "loc_f3": evaluate("loc_f3", "loc_f3", f"ckpt_path={ckpt['loc_gt']}", f"pose.checkpoint={ckpt['h085']}"),
+        "loc_f3": evaluate("loc_f3", "loc_f3", f"ckpt_path={ckpt['loc_gt']}", f"pose.checkpoint={ckpt['base']}"),
         "loc_gt": evaluate("loc_gt", s.experiments.loc_gt, f"ckpt_path={ckpt['loc_gt']}"),
         **{f"noise_{std:g}": evaluate(f"noise_{std:g}", "loc_noisy", f"ckpt_path={ckpt['loc_gt']}",
                                       f"pose.noise_std={std}") for std in s.noise_levels},
-        "loc_f3_h170": evaluate("loc_f3_h170", "loc_f3", f"ckpt_path={ckpt['loc_gt']}",
-                                f"pose.checkpoint={ckpt['h170']}"),
+        "loc_f3_high": evaluate("loc_f3_high", "loc_f3", f"ckpt_path={ckpt['loc_gt']}",
+                                f"pose.checkpoint={ckpt['high']}"),
         "loc_diff": evaluate("loc_diff", s.experiments.loc_diff, f"ckpt_path={ckpt['loc_diff']}"),
     }
-    for h in ("h085", "h170"):  # both localizers on the 0.85 m world's test scenes
+    for h in ("base", "high"):  # both localizers on the 0.85 m world's test scenes
         label = f"eval_localizer_{h}"
         methods[f"localizer_{h}"] = Job(label, "evaluate", (
             "+experiment=f3loc", *common, f"data.root={root}", f"ckpt_path={ckpt[h]}", *_list(s.evaluate.localizer),

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
+from flona.data.layout import WORLD_FILE
 from flona.errors import ConfigError
 from flona.io import atomic_write_json, atomic_write_text
 from flona.runs import resolve_run_dir
@@ -61,17 +62,25 @@ def run_study(cfg: DictConfig) -> dict:
     start = time.perf_counter()
     results = load_results(plan)
     headline = {"tau_d": str(s.headline.tau_d), "tau_c": str(s.headline.tau_c)}
-    text = report_text(cfg, plan, results, headline, run_dir)
+    heights = camera_heights(cfg)
+    text = report_text(cfg, plan, results, headline, heights, run_dir)
     runs.append(("report", 1, 1, time.perf_counter() - start))
     text += stages_section(runs, total, plan)
     path = run_dir / "report.md"
     atomic_write_text(path, text)
     print(f"report: {path}")
-    verdicts = {claim: v for claim, _, _, v in tables.orderings(results, headline)}
+    verdicts = {claim: v for claim, _, _, v in tables.orderings(results, headline, heights)}
     return {"report": path, "orderings": verdicts, "seconds": {stage: sec for stage, _, _, sec in runs}}
 
 
-def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, run_dir: Path) -> str:
+def camera_heights(cfg: DictConfig) -> dict[str, float]:
+    """Camera height (metres) of the study's two worlds, as their ``world.json`` records it: ``{"base", "high"}``."""
+    return {key: float(_read(Path(root) / WORLD_FILE)["world"]["camera"]["height"])
+            for key, root in (("base", cfg.study.data_root), ("high", cfg.study.high_camera.data_root))}
+
+
+def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, heights: dict[str, float],
+                run_dir: Path) -> str:
     """report.md up to the stages section; draws the figures into ``run_dir/figures``."""
     s = cfg.study
     d, c = headline["tau_d"], headline["tau_c"]
@@ -85,12 +94,12 @@ def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, run_
              f"{episodes} test episodes per method (seed {s.seed}); 95 % intervals in brackets (SR: Wilson, SPL: "
              "normal). The paper's numbers (FloNa, AAAI 2025) are for its benchmark (Gibson, 500 episodes), so "
              "compare orderings, not values.", "",
-             "## Table 1: success rate and SPL", "", tables.table1(results, headline),
+             "## Table 1: success rate and SPL", "", tables.table1(results),
              "## Table 2: collisions", "", tables.table2(results),
              "## Table 3: pose noise", "", tables.table3(results, headline),
-             "## Table A1: the localizer's camera height", "", tables.tableA1(results, headline),
+             "## Table A1: the localizer's camera height", "", tables.tableA1(results, headline, heights),
              "## Table A2: Loc-Diff vs Loc-FloDiff", "", tables.tableA2(results, headline),
-             "## The paper's orderings", "", tables.orderings_table(results, headline),
+             "## The paper's orderings", "", tables.orderings_table(results, headline, heights),
              "## Figures", "",
              f"![SR against tau_c](figures/{tau_c_fig.name})", "",
              f"![SR against pose noise](figures/{noise_fig.name})", ""]

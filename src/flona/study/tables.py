@@ -2,7 +2,8 @@
 decided from the 95 % intervals.
 
 ``results``: method key (``flona.study.plan``) -> its ``metrics.json`` dict (DESIGN 1.4; SR, SPL in percent)
-or, for ``localizer_*``, its ``localization_metrics.json`` dict.
+or, for ``localizer_*``, its ``localization_metrics.json`` dict. ``heights``: the camera height (metres) of the
+world each localizer was trained on, ``{"base": 0.85, "high": 1.7}``.
 """
 
 from __future__ import annotations
@@ -14,9 +15,7 @@ import torch
 from flona.evaluation.metrics import wilson_interval
 
 NAMES = {"loc_astar_f3": "Loc-A*(F3)", "loc_astar_gt": "Loc-A*(GT)", "naive": "Naive-FloDiff",
-         "loc_f3": "Loc-FloDiff(F3)", "loc_gt": "Loc-FloDiff(GT)", "loc_diff": "Loc-Diff(GT)",
-         "loc_f3_h170": "Loc-FloDiff(F3, localizer trained at 1.70 m)",
-         "localizer_h085": "localizer trained at 0.85 m", "localizer_h170": "localizer trained at 1.70 m"}
+         "loc_f3": "Loc-FloDiff(F3)", "loc_gt": "Loc-FloDiff(GT)", "loc_diff": "Loc-Diff(GT)"}
 TABLE1 = ("loc_astar_f3", "loc_astar_gt", "naive", "loc_f3", "loc_gt")
 # The paper's numbers (FACTS 1): SR, SPL (%) at tau_d = 0.3 m, tau_c = 50.
 PAPER_TABLE1 = {"loc_astar_f3": (0.6, 0.60), "loc_astar_gt": (29.4, 29.3), "naive": (15.6, 7.31),
@@ -24,7 +23,7 @@ PAPER_TABLE1 = {"loc_astar_f3": (0.6, 0.60), "loc_astar_gt": (29.4, 29.3), "naiv
 PAPER_TABLE2 = {"loc_astar_gt": {"10": 6.03, "30": 16.21, "50": 25.65},
                 "loc_gt": {"10": 6.44, "30": 15.57, "50": 22.45}}
 PAPER_TABLE3 = {0.0: (68.4, 53.4), 0.1: (26.0, 10.8), 0.3: (20.0, 8.21), 0.5: (24.0, 12.2)}
-PAPER_A1 = {"localizer_h085": 21.8, "localizer_h170": 20.6}   # SR of Loc-FloDiff with F3* / off-the-shelf F3Loc
+PAPER_A1 = {"base": 21.8, "high": 20.6}   # SR of Loc-FloDiff with F3* (the agent's height) / off-the-shelf F3Loc
 PAPER_A2 = {"loc_diff": {"50": 63.0, "inf": 51.1}, "loc_gt": {"50": 68.4, "inf": 75.8}}
 RULE = ("An ordering A > B **holds** when A's 95 % interval lies entirely above B's, **does not hold** when it "
         "lies entirely below, and is **undecided** when the intervals overlap (SR: Wilson intervals; SPL: normal "
@@ -75,7 +74,7 @@ def _table(head: list[str], rows: list[list[str]]) -> str:
     return "\n".join([_row(head), "|" + "---|" * len(head), *map(_row, rows)]) + "\n"
 
 
-def table1(results: dict, headline: dict) -> str:
+def table1(results: dict) -> str:
     """SR and SPL (%) with 95 % intervals for every tau_d x tau_c, one table per metric and tau_d."""
     first = results[TABLE1[0]]
     cs = [str(c) for c in first["mean_collisions"]]
@@ -100,7 +99,9 @@ def table2(results: dict) -> str:
         paper = " / ".join(f"{v:g}" for v in PAPER_TABLE2[m].values()) if m in PAPER_TABLE2 else "-"
         rows.append([NAMES[m], *["-" if mc[c] is None else f"{mc[c]:.2f}" for c in cs], paper])
     tau_d = first.get("mean_collisions_tau_d", 0.3)
-    return f"Mean collisions of successful episodes (tau_d = {tau_d:g} m; '-': no success)\n\n" + _table(head, rows)
+    return (f"Mean collisions of successful episodes (tau_d = {tau_d:g} m; '-': no success). metrics.json gives them "
+            "no interval, so the paper's claim that Loc-FloDiff(GT) collides less than Loc-A*(GT) is not decided "
+            "here.\n\n" + _table(head, rows))
 
 
 def noise_keys(results: dict) -> list[tuple[float, str]]:
@@ -120,20 +121,21 @@ def table3(results: dict, headline: dict) -> str:
     rows.append(["Naive-FloDiff (reference)", str(estimate(naive, "sr", d, c)), str(estimate(naive, "spl", d, c)),
                  f"{PAPER_TABLE1['naive'][0]:g} / {PAPER_TABLE1['naive'][1]:g}"])
     return (f"Loc-FloDiff(GT) driven with Gaussian pose noise; SR and SPL % [95 % interval] at tau_d = {d} m, "
-            f"tau_c = {c}. Only the column without pose-noise-augmented training: flona's training has no pose-noise "
-            "augmentation (the policy is trained on true poses), so the paper's second column is not reproduced.\n\n"
+            f"tau_c = {c}, trained without pose noise: flona's training has no pose-noise "
+            "augmentation (policies train on true poses), so the policy trained with it is left out.\n\n"
             + _table(["pose noise std (m)", "SR", "SPL", "paper SR / SPL"], rows))
 
 
-def tableA1(results: dict, headline: dict) -> str:
+def tableA1(results: dict, headline: dict, heights: dict) -> str:
     d, c = headline["tau_d"], headline["tau_c"]
     rows = []
-    for h, nav in (("localizer_h085", "loc_f3"), ("localizer_h170", "loc_f3_h170")):
-        loc = results[h]
-        rows.append([NAMES[h], str(recall_estimate(loc)), f"{loc['sequential']['final']:.1f}",
+    for h, nav in (("base", "loc_f3"), ("high", "loc_f3_high")):
+        loc = results[f"localizer_{h}"]
+        rows.append([f"trained at {heights[h]:.2f} m", str(recall_estimate(loc)), f"{loc['sequential']['final']:.1f}",
                      str(estimate(results[nav], "sr", d, c)), str(estimate(results[nav], "spl", d, c)),
                      f"{PAPER_A1[h]:g}"])
-    return (f"Both localizers tested on the 0.85 m world's test scenes: single-frame recall at 1 m, sequential "
+    return (f"Both localizers tested on the {heights['base']:.2f} m world's test scenes: single-frame recall at 1 m, "
+            "sequential "
             f"success at 1 m after the last filter step, and Loc-FloDiff driven by each (SR, SPL % at tau_d = {d} m, "
             f"tau_c = {c}). The paper: F3Loc retrained at the agent's height (F3*) vs off the shelf.\n\n"
             + _table(["localizer", "R@1 m % [95 %]", "sequential @1 m %", "SR", "SPL", "paper SR"], rows))
@@ -148,22 +150,23 @@ def tableA2(results: dict, headline: dict) -> str:
             + _table(["method", f"SR tau_c {c}", "SR tau_c inf", f"SPL tau_c {c}", "paper SR tau_c 50 / inf"], rows))
 
 
-def orderings(results: dict, headline: dict) -> list[tuple[str, Estimate, Estimate, str]]:
+def orderings(results: dict, headline: dict, heights: dict) -> list[tuple[str, Estimate, Estimate, str]]:
     """(claim, A, B, verdict) for every ordering the paper claims, at the headline cell."""
     d, c = headline["tau_d"], headline["tau_c"]
 
     def sr(m: str) -> Estimate:
         return estimate(results[m], "sr", d, c)
 
+    low, high = f"{heights['base']:.2f} m localizer", f"{heights['high']:.2f} m localizer"
     claims = [("Loc-FloDiff(GT) > Loc-A*(GT), SR", sr("loc_gt"), sr("loc_astar_gt")),
               ("Loc-FloDiff(GT) > Loc-A*(GT), SPL", estimate(results["loc_gt"], "spl", d, c),
                estimate(results["loc_astar_gt"], "spl", d, c)),
               ("Loc-FloDiff(GT) > Loc-Diff(GT), SR", sr("loc_gt"), sr("loc_diff")),
               ("GT pose > localizer pose: Loc-FloDiff(GT) > Loc-FloDiff(F3), SR", sr("loc_gt"), sr("loc_f3")),
               ("localizer pose > learned pose: Loc-FloDiff(F3) > Naive-FloDiff, SR", sr("loc_f3"), sr("naive")),
-              ("0.85 m localizer > 1.70 m localizer, R@1 m", recall_estimate(results["localizer_h085"]),
-               recall_estimate(results["localizer_h170"])),
-              ("0.85 m localizer > 1.70 m localizer, SR of Loc-FloDiff(F3)", sr("loc_f3"), sr("loc_f3_h170"))]
+              (f"{low} > {high}, R@1 m", recall_estimate(results["localizer_base"]),
+               recall_estimate(results["localizer_high"])),
+              (f"{low} > {high}, SR of Loc-FloDiff(F3)", sr("loc_f3"), sr("loc_f3_high"))]
     levels = noise_keys(results)
     if len(levels) > 1:
         claims.append((f"SR falls with noise: no noise > {levels[-1][0]:g} m", sr("loc_gt"), sr(levels[-1][1])))
@@ -172,7 +175,7 @@ def orderings(results: dict, headline: dict) -> list[tuple[str, Estimate, Estima
     return [(claim, a, b, verdict(a, b)) for claim, a, b in claims]
 
 
-def orderings_table(results: dict, headline: dict) -> str:
-    rows = [[claim, str(a), str(b), f"**{v}**"] for claim, a, b, v in orderings(results, headline)]
+def orderings_table(results: dict, headline: dict, heights: dict) -> str:
+    rows = [[claim, str(a), str(b), f"**{v}**"] for claim, a, b, v in orderings(results, headline, heights)]
     return (f"{RULE} At tau_d = {headline['tau_d']} m, tau_c = {headline['tau_c']}.\n\n"
             + _table(["the paper's ordering A > B", "A", "B", "here"], rows))
