@@ -11,7 +11,7 @@ from hydra.errors import ConfigCompositionException
 from flona.config import compose
 from flona.errors import ConfigError
 from flona.study import run_study
-from flona.study.jobs import StudyJobError
+from flona.study.jobs import StudyJobError, study_lock
 from flona.study.plan import build_plan
 from flona.study.report import STAGES_HEADING
 from flona.study.tables import Estimate, verdict
@@ -69,6 +69,13 @@ def test_bad_input_is_said_clearly(tmp_path):
         compose("study", ["study.no_such_key=1"])
     with pytest.raises(ConfigError, match="study.launcher"):
         run_study(compose("study", ["study=smoke", "study.launcher=slurm", f"run_dir={tmp_path}"]))
+
+
+def test_a_second_run_of_a_running_study_is_refused(tmp_path):
+    cfg = compose("study", study_overrides(tmp_path, tmp_path / "data", f"run_dir={tmp_path / 'report'}"))
+    with study_lock(tmp_path / "outputs" / "study" / "smoke"):
+        with pytest.raises(StudyJobError, match="running in another process"):
+            run_study(cfg)
 
 
 @pytest.mark.slow

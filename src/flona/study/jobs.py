@@ -3,12 +3,17 @@ a stage of them as one Hydra multirun (``hydra/sweeper=job_list``) with the stud
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import dataclasses
+import fcntl
 import hashlib
 import json
+import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from flona.errors import FlonaError
@@ -44,6 +49,27 @@ class Job:
         return all((self.run_dir(jobs_dir) / out).is_file() for out in self.outputs)
 
 
+@contextlib.contextmanager
+def study_lock(work_dir: Path) -> Iterator[None]:
+    """Held while a study runs in ``work_dir``: a second run of the same study would write into the same run
+    dirs. The lock goes with its process, however that ends (kill -9 included)."""
+    path = work_dir / "lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StudyJobError(f"the study in {work_dir} is running in another process ({path} is locked): wait "
+                                "for it, or give this one another study.name") from None
+        yield
+
+
+def _die_with_parent() -> None:
+    """In the multirun process: end when the study ends, even by kill -9, rather than run on unsupervised."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
 def launch_stage(name: str, jobs: list[Job], jobs_dir: Path, log_dir: Path, launcher: str,
                  launcher_overrides: list[str]) -> list[Job]:
     """Run the unfinished ``jobs`` (all of one entry point) as one multirun; returns the jobs it ran.
@@ -66,7 +92,8 @@ def launch_stage(name: str, jobs: list[Job], jobs_dir: Path, log_dir: Path, laun
     with open(log, "a", encoding="utf-8") as out:
         out.write(f"\n### {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
         out.flush()
-        status = subprocess.run(cmd, stdout=out, stderr=subprocess.STDOUT).returncode
+        print(f"{name}: {len(todo)} of {len(jobs)} jobs to run (log: {log})", flush=True)
+        status = subprocess.run(cmd, stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent).returncode
     failed = [j for j in todo if not j.finished(jobs_dir)]
     if failed:
         job = failed[0]

@@ -13,7 +13,7 @@ from flona.errors import ConfigError
 from flona.io import atomic_write_json, atomic_write_text
 from flona.runs import resolve_run_dir
 from flona.study import figures, tables
-from flona.study.jobs import launch_stage
+from flona.study.jobs import launch_stage, study_lock
 from flona.study.plan import STAGES, Plan, build_plan
 
 LAUNCHERS = ("basic", "local_parallel", "cluster")
@@ -48,17 +48,19 @@ def run_study(cfg: DictConfig) -> dict:
     work = Path(cfg.paths.output_dir).resolve() / "study" / str(s.name)
     plan = build_plan(cfg, work / "jobs")
     times_file = work / "stage_seconds.json"
-    total = _read(times_file) if times_file.is_file() else {}
     runs = []
-    for stage in STAGES:
-        start = time.perf_counter()
-        ran = launch_stage(stage, plan.stages[stage], plan.jobs_dir, work / "logs", str(s.launcher),
-                           [str(o) for o in s.launcher_overrides])
-        seconds = time.perf_counter() - start
-        total[stage] = total.get(stage, 0.0) + seconds if ran else total.get(stage, 0.0)
-        atomic_write_json(times_file, total)
-        runs.append((stage, len(plan.stages[stage]), len(ran), seconds))
-        print(f"study {s.name}: stage {stage}: {len(ran)} of {len(plan.stages[stage])} jobs run ({seconds:.0f} s)")
+    with study_lock(work):
+        total = _read(times_file) if times_file.is_file() else {}
+        for stage in STAGES:
+            start = time.perf_counter()
+            ran = launch_stage(stage, plan.stages[stage], plan.jobs_dir, work / "logs", str(s.launcher),
+                               [str(o) for o in s.launcher_overrides])
+            seconds = time.perf_counter() - start
+            total[stage] = total.get(stage, 0.0) + seconds if ran else total.get(stage, 0.0)
+            atomic_write_json(times_file, total)
+            runs.append((stage, len(plan.stages[stage]), len(ran), seconds))
+            print(f"study {s.name}: stage {stage}: {len(ran)} of {len(plan.stages[stage])} jobs run "
+                  f"({seconds:.0f} s)")
     start = time.perf_counter()
     results = load_results(plan)
     headline = {"tau_d": str(s.headline.tau_d), "tau_c": str(s.headline.tau_c)}
@@ -114,7 +116,7 @@ def stages_section(runs: list[tuple[str, int, int, float]], total: dict, plan: P
             f"{total.get(stage, sec) / 60:.1f} |" for stage, n, ran, sec in runs]
     jobs = [f"- `{job.key}` ({job.entry})" for stage in STAGES for job in plan.stages[stage]]
     return "\n".join([STAGES_HEADING, "",
-                      "| stage | jobs | run now | reused | minutes now | minutes over all runs of this study |",
+                      "| stage | jobs | run now | reused | minutes now | minutes, summed over the runs that ended the stage |",
                       "|---|---|---|---|---|---|", *rows, "",
                       f"Jobs (run dirs under `{plan.jobs_dir}`; each stage's log in "
                       f"`{plan.jobs_dir.parent / 'logs'}`):",
