@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 TORCH_SPEC ?= torch==2.14.1 torchvision==0.29.1
 STAMP := $(VENV)/.installed-$(shell echo '$(TORCH_SPEC)' | tr -c 'a-zA-Z0-9.' '_')
 
-.PHONY: install run test
+.PHONY: install run study test
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,11 @@ run: install
 	$(PY) -m flona.evaluate +experiment=loc_gt ckpt_path=$(RUN)/train_loc_gt/checkpoints/last.ckpt \
 		hydra.run.dir=$(RUN)/eval_loc_gt
 	$(PY) -m flona.report $(RUN)/eval_loc_astar_gt $(RUN)/eval_route_gt $(RUN)/eval_loc_gt --out $(RUN)/results.md
+
+# Every table of the paper: make study (study=quick, about 140 minutes here, estimated), make study STUDY=smoke
+STUDY ?= quick
+study: install
+	$(PY) -m flona.study study=$(STUDY)
 
 test: install
 	$(PY) -m pytest -q
