@@ -1,10 +1,10 @@
 # The default world on this kind of machine (2 CPU cores): about 140 minutes end to end, estimated from the
 # README's measurements (not run end to end yet):
-#   worlds: the 0.85 m world 5.7 min (0 if data/small is there) + the 1.70 m world 5.7 min
+#   worlds: the 0.85 m world (0 if data/small is there) and the 1.70 m world, 5.7 min each: 6-12 min
 #   training (two jobs at a time): Loc-FloDiff 10 epochs ~25 min, Naive 6 ~15 min, Loc-Diff 6 ~13 min,
 #     two localizers of 4 epochs ~8.5 min each: ~70 min of work
-#   evaluation, 240 episodes a method: Loc-A* 2 x ~1-3 min, FloDiff with the true or a noisy pose 5 x ~5 min,
-#     with a localizer's pose 2 x ~8 min, two localizer evaluations ~2 min each: ~50 min of work
+#   evaluation, 240 episodes a method: Loc-A*(GT) ~1 min, FloDiff with the true or a noisy pose 5 x ~5 min;
+#     guessed: Loc-A*(F3) ~3 min, FloDiff with a localizer's pose 2 x ~8 min, the localizers 2 x ~2: ~50 min of work
 name: quick               # jobs live in ${paths.output_dir}/study/<name>/jobs: a later run of the same name reuses them
 world: small              # world preset of every job
 world_overrides: []       # world.<key>=... given to every job (and to the generator)
@@ -17,7 +17,7 @@ launcher: local_parallel  # hydra/launcher of every multirun: basic (one job aft
 #                           (joblib, hydra.launcher.n_jobs at a time) | cluster (SLURM through submitit)
 launcher_overrides: [hydra.launcher.n_jobs=2]   # e.g. [hydra.launcher.partition=gpu] for cluster
 logger: all               # logger group of every job: csv | default (CSV + TensorBoard) | all (+ wandb offline)
-generate_overrides: [workers=1]   # two worlds at a time, one process each
+generate_overrides: [workers=2, progress=false]   # 2 processes per world (one world 5.7 min; both at once ~11)
 experiments:              # the experiment behind each role (loc_gt_paper: the paper's recipe)
   loc_gt: loc_gt
   naive: naive

@@ -94,7 +94,7 @@ def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, heig
                                      if m in (*tables.TABLE1, "loc_diff")}, fig_dir)
     lines = [f"# The study `{s.name}`: the paper's tables on world `{s.world}`", "",
              f"{episodes} test episodes per method (seed {s.seed}); 95 % intervals in brackets (SR: Wilson, SPL: "
-             "normal). The paper's numbers (FloNa, AAAI 2025) are for its benchmark (Gibson, 500 episodes), so "
+             "normal). The paper's numbers (FloNa, AAAI 2025) are for its benchmark (Gibson's test scenes), so "
              "compare orderings, not values.", "",
              "## Table 1: success rate and SPL", "", tables.table1(results),
              "## Table 2: collisions", "", tables.table2(results),
@@ -112,11 +112,14 @@ def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, heig
 
 
 def stages_section(runs: list[tuple[str, int, int, float]], total: dict, plan: Plan) -> str:
+    """The last section: per stage (name, jobs, jobs run now, seconds now) and the seconds summed over runs
+    (``total``), then the jobs."""
     rows = [f"| {stage} | {n} | {ran} | {n - ran if stage != 'report' else 0} | {sec / 60:.1f} | "
             f"{total.get(stage, sec) / 60:.1f} |" for stage, n, ran, sec in runs]
     jobs = [f"- `{job.key}` ({job.entry})" for stage in STAGES for job in plan.stages[stage]]
     return "\n".join([STAGES_HEADING, "",
-                      "| stage | jobs | run now | reused | minutes now | minutes, summed over the runs that ended the stage |",
+                      "| stage | jobs | run now | reused | minutes now | minutes, summed over the runs that ended "
+                      "the stage |",
                       "|---|---|---|---|---|---|", *rows, "",
                       f"Jobs (run dirs under `{plan.jobs_dir}`; each stage's log in "
                       f"`{plan.jobs_dir.parent / 'logs'}`):",
