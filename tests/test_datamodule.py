@@ -76,6 +76,30 @@ def test_validation_set_is_fixed(micro_world, cfg):
     assert np.array_equal(a[2]["obs_images"], b[2]["obs_images"])
 
 
+def test_pose_noise_moves_the_inputs_not_the_labels(micro_world):
+    """data.pose_noise_std: training inputs are built from a pose shifted by seeded Gaussian noise; the labels
+    stay the true robot-frame motion; validation keeps the true pose; without noise nothing changes."""
+    from flona.data.inputs import InputConfig
+
+    def first(std):
+        c = SegmentConfig(context_size=3, horizon=8, image_size=32, inputs=InputConfig(condition="relative"),
+                          pose_noise_std=std)
+        stream = SegmentStream(micro_world, c, "train", segments_per_episode=2, seed=0)
+        return next(iter(stream)), FixedSegments(micro_world, c, "test", 2, seed=3)[0]
+
+    clean, clean_val = first(0.0)
+    noisy, noisy_val = first(0.5)
+    again, _ = first(0.5)
+    shift = noisy["position"] - clean["position"]
+    assert 0.0 < np.linalg.norm(shift) and np.array_equal(noisy["position"], again["position"])  # seeded
+    assert np.allclose(noisy["heading_point"] - clean["heading_point"], shift, atol=1e-5)
+    assert not np.allclose(noisy["goal_vector"], clean["goal_vector"])  # the goal as seen from the shifted pose
+    assert np.array_equal(noisy["waypoints"], clean["waypoints"]) and noisy["yaw"] == clean["yaw"]
+    assert all(np.array_equal(noisy_val[k], clean_val[k]) for k in clean_val)
+    with pytest.raises(ValueError, match="pose_noise_std"):
+        SegmentConfig(pose_noise_std=-0.1)
+
+
 def test_bad_config_is_named():
     with pytest.raises(ValueError, match="distance_unit"):
         SegmentConfig(distance_unit="miles")

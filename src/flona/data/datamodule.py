@@ -71,14 +71,14 @@ class SegmentStream(IterableDataset):
         for i in draw.permutation(np.repeat(mine, self.segment_counts()[mine])):
             scene, k = self.episode_keys[i]
             t, g = sampler.draw_indices(draw, len(sampler.trajectory(scene, k)), sampler.recovery.get((scene, k)))
-            yield sampler.sample(scene, k, t, g)
+            yield sampler.sample(scene, k, t, g, pose_offset=sampler.pose_offset(draw))
 
 
 class FixedSegments(Dataset):
     """A fixed, seeded set of samples (validation on held-out scenes)."""
 
     def __init__(self, root: str | Path, cfg: SegmentConfig, split: str, num_samples: int, seed: int):
-        cfg = dataclasses.replace(cfg, recovery_episodes=False)  # validation: expert episodes only
+        cfg = dataclasses.replace(cfg, recovery_episodes=False, pose_noise_std=0.0)  # validation: expert, true pose
         self.sampler = SegmentSampler(FloNaDataset(root), cfg)
         episodes = self.sampler.episodes(split)
         if not episodes:
@@ -103,7 +103,7 @@ class FloNaDataModule(L.LightningDataModule):
     def __init__(self, root: str, context_size: int = 3, horizon: int = 32, image_size: int = 96,
                  goal_min_offset: int | None = None, goal_max_offset: int | None = None,
                  distance_unit: str = "frames", recovery_episodes: bool = False, recovery_share: float = 0.25,
-                 recovery_start_prob: float = 0.5,
+                 recovery_start_prob: float = 0.5, pose_noise_std: float = 0.0,
                  inputs: dict | None = None, batch_size: int = 32, num_workers: int = 2,
                  segments_per_episode: int = 8, val_samples: int = 256, train_split: str = "train",
                  val_split: str = "test", seed: int = 0, pin_memory: bool = False, check: bool = True):
@@ -115,7 +115,7 @@ class FloNaDataModule(L.LightningDataModule):
         self.root = Path(root)
         self.cfg = SegmentConfig(context_size, horizon, image_size, goal_min_offset, goal_max_offset, distance_unit,
                                  recovery_episodes, recovery_share, recovery_start_prob,
-                                 to_dataclass(InputConfig, inputs or {}, "model.inputs"))
+                                 to_dataclass(InputConfig, inputs or {}, "model.inputs"), pose_noise_std)
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
         self.segments_per_episode, self.val_samples = segments_per_episode, val_samples
         self.train_split, self.val_split, self.seed = train_split, val_split, seed
@@ -140,7 +140,7 @@ class FloNaDataModule(L.LightningDataModule):
         for i in rng.integers(0, len(stream.episode_keys), num_samples):
             scene, k = stream.episode_keys[i]
             t, g = s.draw_indices(rng, len(s.trajectory(scene, k)), s.recovery.get((scene, k)))
-            out.append(s.sample(scene, k, t, g, images=False))
+            out.append(s.sample(scene, k, t, g, images=False, pose_offset=s.pose_offset(rng)))
         return {key: torch.from_numpy(np.stack([o[key] for o in out])) for key in out[0]}
 
     def _loader(self, dataset, **kwargs) -> DataLoader:

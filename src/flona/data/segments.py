@@ -32,6 +32,7 @@ class SegmentConfig:
     recovery_share: float = 0.25  # share of an epoch's samples drawn from off-path episodes
     recovery_start_prob: float = 0.5  # of an off-path episode's samples, the share at its turned first frame
     inputs: InputConfig = field(default_factory=InputConfig)
+    pose_noise_std: float = 0.0  # metres on x and on y of the input pose of training samples (0: the true pose)
 
     def __post_init__(self):
         if self.context_size < 0 or self.horizon < 1 or self.image_size < 16:
@@ -46,6 +47,8 @@ class SegmentConfig:
             raise ValueError(f"data.recovery_start_prob must lie in [0, 1], got {self.recovery_start_prob}")
         if not 0.0 <= self.recovery_share < 1.0:
             raise ValueError(f"data.recovery_share must lie in [0, 1), got {self.recovery_share}")
+        if not (np.isfinite(self.pose_noise_std) and self.pose_noise_std >= 0):
+            raise ValueError(f"data.pose_noise_std must be a number >= 0 (metres), got {self.pose_noise_std}")
 
     @property
     def min_offset(self) -> int:
@@ -119,13 +122,24 @@ class SegmentSampler:
             distance = (g - t) * spacing
         return yaw, goal, to_robot_frame(future, traj[t, :2], yaw).astype(np.float32), distance
 
-    def sample(self, scene: str, k: int, t: int, g: int, images: bool = True) -> dict[str, np.ndarray]:
+    def pose_offset(self, rng: np.random.Generator) -> np.ndarray | None:
+        """(2,) metres of Gaussian noise for one training sample's input pose; None (no draw) without noise."""
+        std = self.cfg.pose_noise_std
+        return rng.normal(0.0, std, 2) if std > 0 else None
+
+    def sample(self, scene: str, k: int, t: int, g: int, images: bool = True,
+               pose_offset: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The sample at frame t with its goal at index g; ``images=False`` leaves out the frames and the
-        floor plan (the labels and the pose / goal / route inputs only, cheap to draw in thousands)."""
+        floor plan (the labels and the pose / goal / route inputs only, cheap to draw in thousands).
+        ``pose_offset`` (2,) metres moves the pose the inputs are built from, as a noisy pose estimate would
+        (the heading is kept); the labels stay the true motion in the robot frame, which is what the robot
+        executes whatever its estimate."""
         traj = self.trajectory(scene, k)
         yaw, goal, waypoints, distance = self.labels(scene, k, t, g)
         plan, frame = self.scene_map(scene)
-        sample = self.inputs.without_frames(scene, plan, frame, traj[t, :2], yaw, goal, heading_point=traj[t, 2:4])
+        shift = np.zeros(2) if pose_offset is None else np.asarray(pose_offset, np.float64)
+        sample = self.inputs.without_frames(scene, plan, frame, traj[t, :2] + shift, yaw, goal,
+                                            heading_point=traj[t, 2:4] + shift)
         if images:
             context = [max(i, 0) for i in range(t - self.cfg.context_size, t + 1)]
             sample["obs_images"] = np.stack([self.inputs.frame(self.ds.frame(scene, k, i)) for i in context])
