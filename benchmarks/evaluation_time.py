@@ -8,7 +8,9 @@ Runs ``flona.evaluate`` (+experiment=loc_gt, GT pose, paper protocol, seed 0, bu
 the first setting, and SR [95 %] / SPL at tau_c = 50, tau_d = 0.3 m:
 
 - ``reencode``: every plan encodes its C+1 frames and the floor plan again (the policy's image inputs, as the
-  agent did before it kept tokens), DDPM in 10 steps, 2 samples per plan (that evaluation's defaults);
+  agent did before it kept tokens), DDPM in 10 steps, 8 samples per plan (the evaluation's number);
+- ``reencode2``: the same with 2 samples per plan (the evaluation's default before it averaged 8; not run
+  unless named);
 - ``ddpm10``: the agent keeps frame and floor-plan tokens; DDPM in 10 steps, 8 samples per plan;
 - ``ddpm3``: the same with DDPM in 3 of its 10 steps (t = 6, 3, 0: the default recipe's sampler);
 - ``ddim3``: DDIM in 3 steps (not run unless named).
@@ -33,7 +35,8 @@ from flona.config import compose
 from flona.evaluation.agents import FloDiffAgent
 
 SETTINGS = {
-    "reencode": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=10", "evaluation.num_samples=2"],
+    "reencode2": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=10", "evaluation.num_samples=2"],
+    "reencode": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=10", "evaluation.num_samples=8"],
     "ddpm10": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=10", "evaluation.num_samples=8"],
     "ddpm3": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
     "ddim3": ["evaluation.sampler=ddim", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
@@ -64,7 +67,7 @@ class ReencodingAgent(FloDiffAgent):
 
 def run(setting: str, ckpt: str, root: str, episodes: int, out: Path) -> dict:
     make_agent = evaluate_module.make_agent
-    if setting == "reencode":
+    if setting.startswith("reencode"):
         evaluate_module.make_agent = lambda cfg: ReencodingAgent.like(make_agent(cfg))
     try:
         cfg = compose("evaluate", ["+experiment=loc_gt", f"ckpt_path={ckpt}", f"data.root={root}",

@@ -53,7 +53,7 @@ def test_every_job_of_every_preset_composes(preset, tmp_path):
     for logger in ("csv", "all"):
         plan = build_plan(compose("study", [f"study={preset}", f"study.logger={logger}"]), tmp_path)
         jobs = [j for stage in plan.stages.values() for j in stage]
-        assert len({j.key for j in jobs}) == len(jobs) == 19
+        assert len({j.key for j in jobs}) == len(jobs) == 24
         for job in jobs:
             cfg = compose(job.entry, list(job.overrides))
             if logger == "all" and job.entry != "generate":
@@ -108,11 +108,11 @@ def test_study_killed_anywhere_continues_to_the_same_report(smoke_study, tmp_pat
     jobs = tmp_path / "outputs" / "study" / "smoke" / "jobs"
     kill_once(cmd, tmp_path, lambda: any(jobs.glob("train_*/train_metrics.json")), timeout=240)
     finished = sorted(p.parent.name for p in jobs.glob("train_*/train_metrics.json"))
-    assert 0 < len(finished) < 5 and not (tmp_path / "r" / "report.md").exists()
+    assert 0 < len(finished) < 6 and not (tmp_path / "r" / "report.md").exists()
     kept = {p: p.stat().st_mtime_ns for name in finished for p in (jobs / name / "checkpoints").iterdir()}
     run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-3000:]
-    assert f"stage training: {5 - len(finished)} of 5 jobs run" in run.stdout
+    assert f"stage training: {6 - len(finished)} of 6 jobs run" in run.stdout
     assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # the finished trainings were reused
     report = (tmp_path / "r" / "report.md").read_text()
     assert comparable(report) == comparable((reference_dir / "report.md").read_text())

@@ -1,9 +1,9 @@
-# The default world on this kind of machine (2 CPU cores): about 140 minutes end to end, estimated from the
+# The default world on this kind of machine (2 CPU cores): about 170 minutes end to end, estimated from the
 # README's measurements (not run end to end yet):
 #   worlds: the 0.85 m world (0 if data/small is there) and the 1.70 m world, 5.7 min each: 6-12 min
-#   training (two jobs at a time): Loc-FloDiff 10 epochs ~25 min, Naive 6 ~15 min, Loc-Diff 6 ~13 min,
-#     two localizers of 4 epochs ~8.5 min each: ~70 min of work
-#   evaluation, 240 episodes a method: Loc-A*(GT) ~1 min, FloDiff with the true or a noisy pose 5 x ~5 min;
+#   training (two jobs at a time): Loc-FloDiff 10 epochs ~25 min (and ~25 more for the one trained with pose
+#     noise), Naive 6 ~15 min, Loc-Diff 6 ~13 min, two localizers of 4 epochs ~8.5 min each: ~95 min of work
+#   evaluation, 240 episodes a method: Loc-A*(GT) ~1 min, FloDiff with the true or a noisy pose 9 x ~3-5 min;
 #     guessed: Loc-A*(F3) ~3 min, FloDiff with a localizer's pose 2 x ~8 min, the localizers 2 x ~2: ~50 min of work
 name: quick               # jobs live in ${paths.output_dir}/study/<name>/jobs: a later run of the same name reuses them
 world: small              # world preset of every job
@@ -34,4 +34,6 @@ evaluate:
   navigation: []          # overrides of every rollout evaluation (e.g. evaluation.workers=2)
   localizer: []           # overrides of the localizer evaluations (localization.*)
 noise_levels: [0.1, 0.3, 0.5]   # metres of Gaussian pose noise (Table 3)
+train_pose_noise: 0.3     # metres: Loc-FloDiff also trained on input poses this noisy (data.pose_noise_std) and
+#                           evaluated at 0 and every noise level (Table 3's second column; null: not trained)
 headline: {tau_d: "0.3", tau_c: "50"}   # the cell the orderings and the paper's numbers refer to

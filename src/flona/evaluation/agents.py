@@ -297,7 +297,7 @@ class FloDiffAgent:
         pad = -n % k  # rows repeating the last observation, so that every call has k rows
         seeds = [o.seed for o in observations] + [observations[-1].seed] * pad
         was_training = getattr(self.policy, "training", False)
-        if hasattr(self.policy, "eval"):
+        if was_training:  # switching walks every submodule: only when needed
             self.policy.eval()
         chunks = []
         try:

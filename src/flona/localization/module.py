@@ -124,12 +124,14 @@ class F3LocLocalizer(L.LightningModule):
     def predict_depths_eval(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, S, S) -> (B, N) metres, with the network in eval mode and no gradients (mode restored)."""
         was_training = self.net.training
-        self.net.eval()
+        if was_training:  # switching walks every submodule: only when needed (a rollout asks once per estimate)
+            self.net.eval()
         try:
             with torch.no_grad():
                 return self.predict_depth(images.to(self.device))
         finally:
-            self.net.train(was_training)
+            if was_training:
+                self.net.train()
 
     def matcher(self, table: RayTable, fov: float | None = None, temperature: float | None = None) -> TableMatcher:
         """A matcher of this model's column depths against ``table`` (``fov`` degrees and likelihood

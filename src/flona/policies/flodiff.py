@@ -558,15 +558,19 @@ class FloDiffPolicy(L.LightningModule):
 
     @contextlib.contextmanager
     def _inference(self):
-        """The inference net in eval mode (whatever the module's mode, restored after), without autograd."""
+        """The inference net in eval mode (whatever the module's mode, restored after), without autograd. The
+        mode is only switched when it differs: a switch walks every submodule (about 6 ms a time here, a quarter
+        of a one-observation re-plan)."""
         net = self.inference_net
         was_training = net.training
-        net.eval()
+        if was_training:
+            net.eval()
         try:
             with torch.inference_mode():
                 yield net
         finally:
-            net.train(was_training)
+            if was_training:
+                net.train()
 
     def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
         """(N, 3, S, S) normalised frames -> (N, d_model) observation tokens, each frame encoded alone

@@ -45,11 +45,16 @@ def sr_against_tau_c(results: dict, tau_d: str, path: Path) -> Path:
 
 
 def sr_against_noise(results: dict, tau_d: str, tau_c: str, path: Path) -> Path:
-    """Loc-FloDiff(GT)'s SR against the pose noise, next to the paper's and to Naive-FloDiff's interval."""
+    """Loc-FloDiff(GT)'s SR against the pose noise (and the noise-trained policy's, if any), next to the paper's
+    and to Naive-FloDiff's interval."""
     fig, ax = plt.subplots(figsize=(5.5, 4))
     levels = noise_keys(results)
     _errorbar(ax, [s for s, _ in levels], [estimate(results[k], "sr", tau_d, tau_c) for _, k in levels],
               label="Loc-FloDiff(GT), here")
+    trained = noise_keys(results, trained=True)
+    if trained:
+        _errorbar(ax, [s for s, _ in trained], [estimate(results[k], "sr", tau_d, tau_c) for _, k in trained],
+                  label="the same, trained with pose noise")
     paper = sorted(PAPER_TABLE3.items())
     ax.plot([s for s, _ in paper], [v[0] for _, v in paper], "*--", color="tab:gray", label="paper")
     naive = estimate(results["naive"], "sr", tau_d, tau_c)

@@ -2,7 +2,8 @@
 
 Methods (the keys the tables read):
 - ``loc_astar_f3``, ``loc_astar_gt``, ``naive``, ``loc_f3``, ``loc_gt``: Table 1 and 2;
-- ``noise_<std>``: Loc-FloDiff(GT) with Gaussian pose noise (Table 3);
+- ``noise_<std>``: Loc-FloDiff(GT) with Gaussian pose noise (Table 3); ``noisetrained_<std>``: the same policy
+  trained with ``study.train_pose_noise`` metres of pose noise (``data.pose_noise_std``), at 0 and each level;
 - ``loc_f3_high``: Loc-FloDiff with the localizer trained at the higher camera; ``localizer_base``,
   ``localizer_high``: both localizers' offline evaluation on the 0.85 m world (Table A1);
 - ``loc_diff``: Loc-Diff(GT) (Table A2).
@@ -60,6 +61,9 @@ def build_plan(cfg: DictConfig, jobs_dir: Path) -> Plan:
     policy = _list(s.train.policy)
     trained = {role: train(f"train_{role}", s.experiments[role], f"data.root={root}", *policy, *_list(s.train[role]))
                for role in ("loc_gt", "naive", "loc_diff")}
+    if s.train_pose_noise:  # the same recipe trained on noisy input poses (Table 3's second column)
+        trained["loc_gt_noisy"] = train("train_loc_gt_noisy", s.experiments.loc_gt, f"data.root={root}", *policy,
+                                        *_list(s.train.loc_gt), f"data.pose_noise_std={s.train_pose_noise}")
     localizer = _list(s.train.localizer)
     localizers = {"base": train("train_localizer_base", "f3loc", f"data.root={root}", *localizer),
                   "high": train("train_localizer_high", "f3loc", f"data.root={high_root}", height, *localizer)}
@@ -83,6 +87,9 @@ def build_plan(cfg: DictConfig, jobs_dir: Path) -> Plan:
         "loc_gt": evaluate("loc_gt", s.experiments.loc_gt, f"ckpt_path={ckpt['loc_gt']}"),
         **{f"noise_{std:g}": evaluate(f"noise_{std:g}", "loc_noisy", f"ckpt_path={ckpt['loc_gt']}",
                                       f"pose.noise_std={std}") for std in s.noise_levels},
+        **({f"noisetrained_{std:g}": evaluate(f"noisetrained_{std:g}", "loc_noisy",
+                                              f"ckpt_path={ckpt['loc_gt_noisy']}", f"pose.noise_std={std}")
+            for std in (0.0, *s.noise_levels)} if s.train_pose_noise else {}),
         "loc_f3_high": evaluate("loc_f3_high", "loc_f3", f"ckpt_path={ckpt['loc_gt']}",
                                 f"pose.checkpoint={ckpt['high']}"),
         "loc_diff": evaluate("loc_diff", s.experiments.loc_diff, f"ckpt_path={ckpt['loc_diff']}"),

@@ -98,7 +98,7 @@ def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, heig
              "compare orderings, not values.", "",
              "## Table 1: success rate and SPL", "", tables.table1(results),
              "## Table 2: collisions", "", tables.table2(results),
-             "## Table 3: pose noise", "", tables.table3(results, headline),
+             "## Table 3: pose noise", "", tables.table3(results, headline, s.train_pose_noise),
              "## Table A1: the localizer's camera height", "", tables.tableA1(results, headline, heights),
              "## Table A2: Loc-Diff vs Loc-FloDiff", "", tables.tableA2(results, headline),
              "## The paper's orderings", "", tables.orderings_table(results, headline, heights),

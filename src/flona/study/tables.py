@@ -104,26 +104,40 @@ def table2(results: dict) -> str:
             "here.\n\n" + _table(head, rows))
 
 
-def noise_keys(results: dict) -> list[tuple[float, str]]:
-    """(noise std in metres, method key) of Table 3, the noise-free Loc-FloDiff(GT) first."""
+def noise_keys(results: dict, trained: bool = False) -> list[tuple[float, str]]:
+    """(noise std in metres, method key) of Table 3: the policy trained on true poses (the noise-free
+    Loc-FloDiff(GT) first) or, with ``trained``, the one trained with pose noise (empty when there is none)."""
+    if trained:
+        return sorted((float(k.split("_", 1)[1]), k) for k in results if k.startswith("noisetrained_"))
     noisy = sorted((float(k.split("_", 1)[1]), k) for k in results if k.startswith("noise_"))
     return [(0.0, "loc_gt"), *noisy]
 
 
-def table3(results: dict, headline: dict) -> str:
+def table3(results: dict, headline: dict, train_noise: float | None = None) -> str:
+    """SR and SPL against the pose noise of the rollouts, for the policy trained on true poses and, when the
+    study trains one (``train_noise`` metres, ``data.pose_noise_std``), for the policy trained with pose noise."""
     d, c = headline["tau_d"], headline["tau_c"]
+    trained = dict(noise_keys(results, trained=True))
+    head = ["pose noise std (m)", "SR", "SPL"]
+    if trained:
+        head += [f"SR, trained with {train_noise:g} m", f"SPL, trained with {train_noise:g} m"]
     rows = []
     for std, key in noise_keys(results):
         paper = PAPER_TABLE3.get(std)
-        rows.append([f"{std:g}", str(estimate(results[key], "sr", d, c)), str(estimate(results[key], "spl", d, c)),
-                     "-" if paper is None else f"{paper[0]:g} / {paper[1]:g}"])
+        row = [f"{std:g}", str(estimate(results[key], "sr", d, c)), str(estimate(results[key], "spl", d, c))]
+        if trained:
+            other = trained.get(std)
+            row += ["-", "-"] if other is None else [str(estimate(results[other], m, d, c)) for m in ("sr", "spl")]
+        rows.append(row + ["-" if paper is None else f"{paper[0]:g} / {paper[1]:g}"])
     naive = results["naive"]
     rows.append(["Naive-FloDiff (reference)", str(estimate(naive, "sr", d, c)), str(estimate(naive, "spl", d, c)),
-                 f"{PAPER_TABLE1['naive'][0]:g} / {PAPER_TABLE1['naive'][1]:g}"])
+                 *(["", ""] if trained else []), f"{PAPER_TABLE1['naive'][0]:g} / {PAPER_TABLE1['naive'][1]:g}"])
+    trained_note = (f"; the last two columns: the same recipe trained with {train_noise:g} m of pose noise on its input "
+                    "poses (`data.pose_noise_std`)" if trained else "; no policy trained with pose noise "
+                    "(`study.train_pose_noise: null`)")
     return (f"Loc-FloDiff(GT) driven with Gaussian pose noise; SR and SPL % [95 % interval] at tau_d = {d} m, "
-            f"tau_c = {c}, trained without pose noise: flona's training has no pose-noise "
-            "augmentation (policies train on true poses), so the policy trained with it is left out.\n\n"
-            + _table(["pose noise std (m)", "SR", "SPL", "paper SR / SPL"], rows))
+            f"tau_c = {c}, trained on true poses{trained_note}.\n\n"
+            + _table([*head, "paper SR / SPL"], rows))
 
 
 def tableA1(results: dict, headline: dict, heights: dict) -> str:
