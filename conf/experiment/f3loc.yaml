@@ -11,4 +11,4 @@ data:
   frames_per_epoch: 8000   # ... a new draw of 8 k of them every epoch
   augment: true
 trainer:
-  max_epochs: 5            # 40 k frames seen
+  max_epochs: 7            # 56 k frames seen, 13.6 min here (5 epochs: depth error 0.34 m, R@1 m 31.4 %; 7: 0.28, 33.4)
