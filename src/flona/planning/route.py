@@ -46,7 +46,8 @@ class RouteGrid:
                         else np.zeros_like(spare))
         self.centers = self.grid.cell_centers(self.cells)  # (n, 2) metres
         self._edges = self._edge_list(free)
-        self.graph = self._graph(self.penalty[free])
+        self._cell_penalty = self.penalty[free]  # (n,) in cell-index order, the graph's weights come from it
+        self.graph = self._graph(self._cell_penalty)
         # regions as the graph connects them (no corner cutting): 0 off the free space, 1.. per region
         _, region = connected_components(self.graph, directed=False)
         self.labels = np.zeros(free.shape, np.int64)
@@ -86,7 +87,7 @@ class RouteGrid:
         out = copy.copy(self)
         if len(points):
             near = (((self.centers[:, None] - points[None]) ** 2).sum(-1) < radius ** 2).any(axis=1)
-            out.graph = self._graph(self.penalty[self.grid.free] + np.where(near, weight, 0.0))
+            out.graph = self._graph(self._cell_penalty + np.where(near, weight, 0.0))
             out._towards = {}
         return out
 

@@ -559,8 +559,7 @@ class FloDiffPolicy(L.LightningModule):
     @contextlib.contextmanager
     def _inference(self):
         """The inference net in eval mode (whatever the module's mode, restored after), without autograd. The
-        mode is only switched when it differs: a switch walks every submodule (about 6 ms a time here, a quarter
-        of a one-observation re-plan)."""
+        mode is only switched when it differs: a switch walks every submodule, and inference runs per re-plan."""
         net = self.inference_net
         was_training = net.training
         if was_training:
