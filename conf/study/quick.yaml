@@ -1,10 +1,9 @@
-# The default world on this kind of machine (2 CPU cores): about 170 minutes end to end, estimated from the
-# README's measurements (not run end to end yet):
+# The default world on this kind of machine (2 CPU cores), sized to end within 150 minutes; estimated from the
+# README's measurements at about 115 min before its first run:
 #   worlds: the 0.85 m world (0 if data/small is there) and the 1.70 m world, 5.7 min each: 6-12 min
-#   training (two jobs at a time): Loc-FloDiff 10 epochs ~25 min (and ~25 more for the one trained with pose
-#     noise), Naive 6 ~15 min, Loc-Diff 6 ~13 min, two localizers of 4 epochs ~8.5 min each: ~95 min of work
-#   evaluation, 240 episodes a method: Loc-A*(GT) ~1 min, FloDiff with the true or a noisy pose 9 x ~3-5 min;
-#     guessed: Loc-A*(F3) ~3 min, FloDiff with a localizer's pose 2 x ~8 min, the localizers 2 x ~2: ~50 min of work
+#   training (two jobs at a time): Loc-FloDiff 6 epochs ~15 min (and ~15 more for the one trained with pose
+#     noise), Naive 4 ~10, Loc-Diff 4 ~9, two localizers of 3 epochs ~7 each: ~63 min of work
+#   evaluation, 200 episodes a method: ~45 min of work, most of it the three driven by a localizer
 name: quick               # jobs live in ${paths.output_dir}/study/<name>/jobs: a later run of the same name reuses them
 world: small              # world preset of every job
 world_overrides: []       # world.<key>=... given to every job (and to the generator)
@@ -24,12 +23,12 @@ experiments:              # the experiment behind each role (loc_gt_paper: the p
   loc_diff: loc_diff_gt
 train:                    # overrides of the trainings
   policy: []              # every FloDiff training (Loc-FloDiff, Naive, Loc-Diff)
-  loc_gt: [trainer.max_epochs=10]
-  naive: [trainer.max_epochs=6]
-  loc_diff: [trainer.max_epochs=6]
-  localizer: [trainer.max_epochs=4]   # both localizers (0.85 m and 1.70 m)
+  loc_gt: [trainer.max_epochs=6]
+  naive: [trainer.max_epochs=4]
+  loc_diff: [trainer.max_epochs=4]
+  localizer: [trainer.max_epochs=3]   # both localizers (0.85 m and 1.70 m)
 evaluate:
-  episodes: 240           # test episodes per method (evaluation.max_episodes; null: all), spread over the test scenes
+  episodes: 200           # test episodes per method (evaluation.max_episodes; null: all), spread over the test scenes
   plots: 4                # episodes drawn over their floor plans per method
   navigation: []          # overrides of every rollout evaluation (e.g. evaluation.workers=2)
   localizer: []           # overrides of the localizer evaluations (localization.*)

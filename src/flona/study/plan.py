@@ -99,5 +99,9 @@ def build_plan(cfg: DictConfig, jobs_dir: Path) -> Plan:
         methods[f"localizer_{h}"] = Job(label, "evaluate", (
             "+experiment=f3loc", *common, f"data.root={root}", f"ckpt_path={ckpt[h]}", *_list(s.evaluate.localizer),
             *logged(label)), ("localization_metrics.json",))
+    # longest first, so that the two ends of a parallel stage meet: navigation on a localizer's pose runs a
+    # filter step per control step
+    slow = ("loc_f3_high", "loc_f3", "loc_astar_f3")
+    evaluation = [methods[m] for m in slow] + [j for m, j in methods.items() if m not in slow]
     return Plan({"worlds": worlds, "training": [*trained.values(), *localizers.values()],
-                 "evaluation": list(methods.values())}, methods, jobs_dir)
+                 "evaluation": evaluation}, methods, jobs_dir)
