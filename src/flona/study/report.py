@@ -65,13 +65,14 @@ def run_study(cfg: DictConfig) -> dict:
     results = load_results(plan)
     headline = {"tau_d": str(s.headline.tau_d), "tau_c": str(s.headline.tau_c)}
     heights = camera_heights(cfg)
-    text = report_text(cfg, plan, results, headline, heights, run_dir)
+    claims = tables.orderings(results, headline, heights)
+    text = report_text(cfg, plan, results, headline, heights, claims, run_dir)
     runs.append(("report", 1, 1, time.perf_counter() - start))
     text += stages_section(runs, total, plan)
     path = run_dir / "report.md"
     atomic_write_text(path, text)
     print(f"report: {path}")
-    verdicts = {claim: v for claim, _, _, v in tables.orderings(results, headline, heights)}
+    verdicts = {claim: v for claim, _, _, v in claims}
     return {"report": path, "orderings": verdicts, "seconds": {stage: sec for stage, _, _, sec in runs}}
 
 
@@ -82,8 +83,9 @@ def camera_heights(cfg: DictConfig) -> dict[str, float]:
 
 
 def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, heights: dict[str, float],
-                run_dir: Path) -> str:
-    """report.md up to the stages section; draws the figures into ``run_dir/figures``."""
+                claims: list, run_dir: Path) -> str:
+    """report.md up to the stages section (``claims``: ``tables.orderings``); draws the figures into
+    ``run_dir/figures``."""
     s = cfg.study
     d, c = headline["tau_d"], headline["tau_c"]
     fig_dir = run_dir / "figures"
@@ -101,7 +103,7 @@ def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, heig
              "## Table 3: pose noise", "", tables.table3(results, headline, s.train_pose_noise),
              "## Table A1: the localizer's camera height", "", tables.tableA1(results, headline, heights),
              "## Table A2: Loc-Diff vs Loc-FloDiff", "", tables.tableA2(results, headline),
-             "## The paper's orderings", "", tables.orderings_table(results, headline, heights),
+             "## The paper's orderings", "", tables.orderings_table(claims, headline),
              "## Figures", "",
              f"![SR against tau_c](figures/{tau_c_fig.name})", "",
              f"![SR against pose noise](figures/{noise_fig.name})", ""]

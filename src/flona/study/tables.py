@@ -189,7 +189,7 @@ def orderings(results: dict, headline: dict, heights: dict) -> list[tuple[str, E
     return [(claim, a, b, verdict(a, b)) for claim, a, b in claims]
 
 
-def orderings_table(results: dict, headline: dict, heights: dict) -> str:
-    rows = [[claim, str(a), str(b), f"**{v}**"] for claim, a, b, v in orderings(results, headline, heights)]
+def orderings_table(claims: list[tuple[str, Estimate, Estimate, str]], headline: dict) -> str:
+    rows = [[claim, str(a), str(b), f"**{v}**"] for claim, a, b, v in claims]
     return (f"{RULE} At tau_d = {headline['tau_d']} m, tau_c = {headline['tau_c']}.\n\n"
             + _table(["the paper's ordering A > B", "A", "B", "here"], rows))
