@@ -4,6 +4,7 @@ from torch import nn
 
 from flona.networks import (ConditionalUnet1D, ContextFusion, FloorPlanEncoder, ImageEncoder, MLPHead,
                             ObservationEncoder, batch_to_group_norm, masked_mean)
+from flona.networks.modes import evaluation_mode
 
 TINY = "mobilenetv3_small_050"
 
@@ -114,3 +115,21 @@ def test_mlp_head():
     assert isinstance(head.net[-1], nn.Linear)
     with pytest.raises(ValueError, match=r"\(B, 32\)"):
         head(torch.randn(5, 31))
+
+
+@pytest.mark.parametrize("inference", [True, False])
+def test_evaluation_mode_switches_only_a_training_module_and_restores_it(inference):
+    net = nn.Sequential(nn.Linear(2, 2), nn.Dropout(0.5)).train()
+    x = torch.ones(1, 2)
+    with evaluation_mode(net, inference=inference) as inner:
+        assert inner is net and not net.training and not net[1].training
+        y = net(x)
+        assert not y.requires_grad and torch.equal(y, net(x))  # no dropout, no graph
+    assert net.training and net[1].training
+    with pytest.raises(RuntimeError, match="inside"), evaluation_mode(net, inference=inference):
+        raise RuntimeError("inside")
+    assert net.training  # restored when the block raises
+    net.eval()
+    net.train = lambda mode=True: pytest.fail("an eval-mode module must not be switched")  # noqa: ARG005
+    with evaluation_mode(net, inference=inference):
+        assert not net.training

@@ -11,7 +11,7 @@ from hydra.errors import ConfigCompositionException
 from flona.config import compose
 from flona.errors import ConfigError
 from flona.study import run_study
-from flona.study.jobs import StudyJobError, study_lock
+from flona.study.jobs import Job, StudyJobError, launch_stage, study_lock
 from flona.study.plan import build_plan
 from flona.study.report import STAGES_HEADING
 from flona.study.tables import Estimate, verdict
@@ -69,6 +69,18 @@ def test_bad_input_is_said_clearly(tmp_path):
         compose("study", ["study.no_such_key=1"])
     with pytest.raises(ConfigError, match="study.launcher"):
         run_study(compose("study", ["study=smoke", "study.launcher=slurm", f"run_dir={tmp_path}"]))
+
+
+def test_jobs_of_the_parallel_launcher_start_their_own_processes(tmp_path):
+    """Jobs of ``local_parallel`` run in joblib's worker processes; the processes a job starts itself (here the
+    generator's pool of 2) must start there as from the shell."""
+    world = ["world=tiny", "world.scenes={small: 1, medium: 1, large: 0}", "world.episodes_per_scene={small: 1, "
+             "medium: 1, large: 1}", "world.camera.resolution=32", "workers=2", "progress=false"]
+    jobs = [Job(f"world_{i}", "generate", (*world, f"seed={i}", f"out_dir={tmp_path / str(i)}"),
+                (str(tmp_path / str(i) / "trav_maps" / "floor_shapes.npy"),)) for i in range(2)]
+    ran = launch_stage("worlds", jobs, tmp_path / "jobs", tmp_path / "logs", "local_parallel",
+                       ["hydra.launcher.n_jobs=2"])
+    assert ran == jobs and all(j.finished(tmp_path / "jobs") for j in jobs)
 
 
 def test_a_second_run_of_a_running_study_is_refused(tmp_path):

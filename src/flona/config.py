@@ -35,6 +35,7 @@ def hydra_main(config_name: str) -> Callable[[Callable[[DictConfig], Any]], Call
     def wrap(task: Callable[[DictConfig], Any]) -> Callable[[], Any]:
         @functools.wraps(task)
         def guarded(cfg: DictConfig) -> Any:
+            _default_start_method()
             with boundary():
                 return task(cfg)
 
@@ -42,6 +43,16 @@ def hydra_main(config_name: str) -> Callable[[Callable[[DictConfig], Any]], Call
                                       version_base=HYDRA_VERSION_BASE)(guarded))
 
     return wrap
+
+
+def _default_start_method() -> None:
+    """A job of a parallel Hydra launcher (joblib's loky workers) inherits the launcher's own multiprocessing
+    start method, which the processes it starts (data-loader, rollout and generation workers) cannot load: such
+    a job goes back to Python's default, as a command started from the shell has."""
+    import multiprocessing as mp
+
+    if mp.get_start_method(allow_none=True) not in (None, *mp.get_all_start_methods()):
+        mp.set_start_method(None, force=True)
 
 
 def to_dataclass(cls: type[T], node: Any, where: str) -> T:

@@ -15,6 +15,7 @@ from scipy import ndimage
 
 from flona.data.inputs import InputConfig, PolicyInputs
 from flona.evaluation.rollout import Observation
+from flona.networks.modes import evaluation_mode
 from flona.planning.grid import PlanningGrid, free_space
 from flona.planning.paths import plan_path, resample
 from flona.planning.route import RouteGrid
@@ -296,25 +297,18 @@ class FloDiffAgent:
         device, n, k = self._device(), len(observations), self.policy_batch_size
         pad = -n % k  # rows repeating the last observation, so that every call has k rows
         seeds = [o.seed for o in observations] + [observations[-1].seed] * pad
-        was_training = getattr(self.policy, "training", False)
-        if was_training:  # switching walks every submodule: only when needed
-            self.policy.eval()
         chunks = []
-        try:
-            with torch.no_grad():
-                inputs = {key: torch.cat([v, v[-1:].expand(pad, *v.shape[1:])])
-                          for key, v in self.batch(observations).items()}
-                for start in range(0, n + pad, k):
-                    batch = {key: v[start:start + k].to(device) for key, v in inputs.items()}
-                    generators = [torch.Generator().manual_seed(s) for s in seeds[start:start + k]]
-                    local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples,
-                                                             generator=generators, frame="robot")
-                    # placed at the pose the agent was given, so that the rollout executes exactly the
-                    # robot-frame motion (for Naive-FloDiff, whose own pose estimate differs, too)
-                    chunks.append(rotate(local, batch["yaw"]) + batch["position"][:, None])
-        finally:
-            if was_training:
-                self.policy.train()
+        with evaluation_mode(self.policy, inference=False):
+            inputs = {key: torch.cat([v, v[-1:].expand(pad, *v.shape[1:])])
+                      for key, v in self.batch(observations).items()}
+            for start in range(0, n + pad, k):
+                batch = {key: v[start:start + k].to(device) for key, v in inputs.items()}
+                generators = [torch.Generator().manual_seed(s) for s in seeds[start:start + k]]
+                local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples,
+                                                         generator=generators, frame="robot")
+                # placed at the pose the agent was given, so that the rollout executes exactly the
+                # robot-frame motion (for Naive-FloDiff, whose own pose estimate differs, too)
+                chunks.append(rotate(local, batch["yaw"]) + batch["position"][:, None])
         chunk = torch.cat(chunks)
         if chunk.ndim != 3 or chunk.shape[0] != n + pad or chunk.shape[2] != 2:
             raise ValueError(f"predict_action_chunk returned shape {tuple(chunks[0].shape)}, expected ({k}, H_p, 2)")

@@ -19,6 +19,7 @@ from flona.localization.filter import HistogramFilter, TableMatcher, calibrated_
 from flona.localization.metrics import recall
 from flona.localization.network import ColumnDepthNet
 from flona.localization.table import RayTable
+from flona.networks.modes import evaluation_mode
 
 
 class F3LocLocalizer(L.LightningModule):
@@ -123,15 +124,8 @@ class F3LocLocalizer(L.LightningModule):
 
     def predict_depths_eval(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, S, S) -> (B, N) metres, with the network in eval mode and no gradients (mode restored)."""
-        was_training = self.net.training
-        if was_training:  # switching walks every submodule: only when needed (a rollout asks once per estimate)
-            self.net.eval()
-        try:
-            with torch.no_grad():
-                return self.predict_depth(images.to(self.device))
-        finally:
-            if was_training:
-                self.net.train()
+        with evaluation_mode(self.net, inference=False):
+            return self.predict_depth(images.to(self.device))
 
     def matcher(self, table: RayTable, fov: float | None = None, temperature: float | None = None) -> TableMatcher:
         """A matcher of this model's column depths against ``table`` (``fov`` degrees and likelihood

@@ -25,7 +25,6 @@ add its pose error, reported separately as val/pose_error).
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import dataclasses
 import math
@@ -43,6 +42,7 @@ from torch import nn
 from flona.config import to_dataclass
 from flona.data.inputs import InputConfig
 from flona.networks import ConditionalUnet1D, ContextFusion, FloorPlanEncoder, MLPHead, ObservationEncoder
+from flona.networks.modes import evaluation_mode
 from flona.policies.normalizer import ActionNormalizer
 from flona.policies.priors import (PRIORS, rotate, route_reference, straight_ahead_reference,
                                  straight_line_reference)
@@ -556,20 +556,9 @@ class FloDiffPolicy(L.LightningModule):
         chunk = self.normalizer.decode(x).view(b, num_samples, self.horizon, 2)
         return chunk if prior is None else chunk + prior[:, None]
 
-    @contextlib.contextmanager
     def _inference(self):
-        """The inference net in eval mode (whatever the module's mode, restored after), without autograd. The
-        mode is only switched when it differs: a switch walks every submodule, and inference runs per re-plan."""
-        net = self.inference_net
-        was_training = net.training
-        if was_training:
-            net.eval()
-        try:
-            with torch.inference_mode():
-                yield net
-        finally:
-            if was_training:
-                net.train()
+        """The inference net in eval mode (``evaluation_mode``)."""
+        return evaluation_mode(self.inference_net)
 
     def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
         """(N, 3, S, S) normalised frames -> (N, d_model) observation tokens, each frame encoded alone
