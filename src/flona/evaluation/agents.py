@@ -16,7 +16,7 @@ from scipy import ndimage
 from flona.data.inputs import InputConfig, PolicyInputs
 from flona.evaluation.rollout import Observation
 from flona.networks.modes import evaluation_mode
-from flona.planning.grid import PlanningGrid, free_space
+from flona.planning.grid import GridRegions, PlanningGrid, free_space
 from flona.planning.paths import plan_path, resample
 from flona.planning.route import RouteGrid
 
@@ -32,32 +32,11 @@ class Agent(Protocol):
         """The episode ``key`` has ended: drop what is kept for it."""
 
 
-class _FloorPlanGrid:
-    """A planning grid on a floor plan shrunk by the robot radius, with nearest-free-cell look-ups
-    restricted to the 4-connected region (what A* can reach without cutting corners) of a cell."""
-
-    def __init__(self, floor_plan: np.ndarray, frame, radius: float, cell: float):
-        self.grid = PlanningGrid.from_free_space(free_space(floor_plan, radius, frame.resolution), frame, cell)
-        self.labels, _ = ndimage.label(self.grid.free)
-        self._nearest: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-    def _clip(self, xy: np.ndarray) -> tuple[int, int]:
-        rows, cols = self.grid.frame.world_to_index(xy)
-        h, w = self.grid.free.shape
-        return int(np.clip(rows // self.grid.factor, 0, h - 1)), int(np.clip(cols // self.grid.factor, 0, w - 1))
-
-    def snap(self, xy: np.ndarray, label: int) -> tuple[int, int]:
-        """The cell of region ``label`` (0: any free cell) nearest to ``xy``."""
-        if label not in self._nearest:
-            mask = self.labels == label if label else self.grid.free
-            _, (rows, cols) = ndimage.distance_transform_edt(~mask, return_indices=True)
-            self._nearest[label] = (rows, cols)
-        r, c = self._clip(xy)
-        rows, cols = self._nearest[label]
-        return int(rows[r, c]), int(cols[r, c])
-
-    def center(self, cell: tuple[int, int]) -> np.ndarray:
-        return self.grid.cell_centers(np.array([cell]))[0]
+def _floor_plan_regions(floor_plan: np.ndarray, frame, radius: float, cell: float) -> GridRegions:
+    """A planning grid on a floor plan shrunk by the robot radius and its 4-connected regions (what A* can
+    reach without cutting corners)."""
+    grid = PlanningGrid.from_free_space(free_space(floor_plan, radius, frame.resolution), frame, cell)
+    return GridRegions(grid, ndimage.label(grid.free)[0])
 
 
 class LocAStarAgent:
@@ -78,20 +57,20 @@ class LocAStarAgent:
             raise ValueError(f"LocAStarAgent: robot_radius >= 0, cell > 0, spacing > 0 and horizon >= 1 required, "
                              f"got {robot_radius}, {cell}, {spacing}, {horizon}")
         self.radius, self.cell, self.spacing, self.horizon, self.smooth = robot_radius, cell, spacing, horizon, smooth
-        self._grids: dict[str, _FloorPlanGrid] = {}
+        self._regions: dict[str, GridRegions] = {}
 
-    def _grid(self, obs: Observation) -> _FloorPlanGrid:
-        if obs.scene not in self._grids:
-            self._grids[obs.scene] = _FloorPlanGrid(obs.floor_plan, obs.map_frame, self.radius, self.cell)
-        return self._grids[obs.scene]
+    def _grid(self, obs: Observation) -> GridRegions:
+        if obs.scene not in self._regions:
+            self._regions[obs.scene] = _floor_plan_regions(obs.floor_plan, obs.map_frame, self.radius, self.cell)
+        return self._regions[obs.scene]
 
     def path(self, obs: Observation) -> np.ndarray:
         """(N, 2) metres from the estimate to the goal."""
         g = self._grid(obs)
-        goal_cell = g.snap(obs.goal, 0)
-        start_cell = g.snap(obs.position, int(g.labels[goal_cell]))
-        start = obs.position if g.grid.to_cell(obs.position) == start_cell else g.center(start_cell)
-        goal = obs.goal if g.grid.to_cell(obs.goal) == goal_cell else g.center(goal_cell)
+        goal_cell = g.nearest(obs.goal, 0)
+        start_cell = g.nearest(obs.position, int(g.labels[goal_cell]))
+        start = obs.position if g.grid.to_cell(obs.position) == start_cell else g.grid.cell_centers([start_cell])[0]
+        goal = obs.goal if g.grid.to_cell(obs.goal) == goal_cell else g.grid.cell_centers([goal_cell])[0]
         path = plan_path(g.grid, start, goal, smooth=self.smooth)
         return np.concatenate([obs.position[None], path, obs.goal[None]])
 

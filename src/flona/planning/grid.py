@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 from flona.map_frame import MapFrame
 
@@ -86,3 +87,35 @@ class PlanningGrid:
         t = t[:, None]
         free = self.is_free(a * (1 - t) + np.repeat(ends, counts, axis=0) * t)
         return np.logical_and.reduceat(free, offsets)
+
+
+class GridRegions:
+    """The connected regions of a ``PlanningGrid``'s free cells, and the free cell of a region nearest to any
+    point (a look-up table per region, built when first asked for).
+
+    ``labels``: (h, w) int on the coarse grid, 0 off the free space and 1, 2, ... per region, connected as the
+    caller's planner connects cells."""
+
+    def __init__(self, grid: PlanningGrid, labels: np.ndarray):
+        if labels.shape != grid.free.shape:
+            raise ValueError(f"labels must have the grid's shape {grid.free.shape}, got {labels.shape}")
+        self.grid, self.labels = grid, labels
+        self._nearest: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def cell(self, xy: np.ndarray) -> tuple[int, int]:
+        """The coarse cell of ``xy`` (metres), clipped to the grid."""
+        rows, cols = self.grid.frame.world_to_index(np.asarray(xy, float))
+        h, w = self.grid.free.shape
+        return int(np.clip(rows // self.grid.factor, 0, h - 1)), int(np.clip(cols // self.grid.factor, 0, w - 1))
+
+    def nearest(self, xy: np.ndarray, label: int = 0) -> tuple[int, int]:
+        """The free cell of region ``label`` (0: any region) nearest to ``xy`` (metres)."""
+        if label not in self._nearest:
+            mask = self.labels == label if label else self.grid.free
+            if not mask.any():
+                raise ValueError("the planning grid has no free cell (the map is all obstacle at this robot radius)")
+            _, (rows, cols) = ndimage.distance_transform_edt(~mask, return_indices=True)
+            self._nearest[label] = (rows, cols)
+        r, c = self.cell(xy)
+        rows, cols = self._nearest[label]
+        return int(rows[r, c]), int(cols[r, c])

@@ -15,11 +15,10 @@ import copy
 import cv2
 import numpy as np
 import scipy.sparse as sp
-from scipy import ndimage
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from flona.map_frame import MapFrame
-from flona.planning.grid import PlanningGrid, free_space
+from flona.planning.grid import GridRegions, PlanningGrid, free_space
 from flona.planning.paths import resample, shortcut
 
 
@@ -50,9 +49,10 @@ class RouteGrid:
         self.graph = self._graph(self._cell_penalty)
         # regions as the graph connects them (no corner cutting): 0 off the free space, 1.. per region
         _, region = connected_components(self.graph, directed=False)
-        self.labels = np.zeros(free.shape, np.int64)
-        self.labels[free] = region + 1
-        self._nearest: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        labels = np.zeros(free.shape, np.int64)
+        labels[free] = region + 1
+        self.regions = GridRegions(self.grid, labels)
+        self.labels = labels
         self._towards: dict[int, np.ndarray] = {}  # goal cell index -> Dijkstra predecessors (the last few goals)
 
     def _edge_list(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -100,22 +100,9 @@ class RouteGrid:
             _, self._towards[goal] = dijkstra(self.graph, directed=False, indices=goal, return_predecessors=True)
         return self._towards[goal]
 
-    def _clip(self, xy: np.ndarray) -> tuple[int, int]:
-        rows, cols = self.grid.frame.world_to_index(np.asarray(xy, float))
-        h, w = self.grid.free.shape
-        return int(np.clip(rows // self.grid.factor, 0, h - 1)), int(np.clip(cols // self.grid.factor, 0, w - 1))
-
     def snap(self, xy: np.ndarray, label: int = 0) -> tuple[int, int]:
         """The free cell of region ``label`` (0: any region) nearest to ``xy`` (metres)."""
-        if label not in self._nearest:
-            mask = self.labels == label if label else self.grid.free
-            if not mask.any():
-                raise ValueError("the route grid has no free cell (the map is all obstacle at this robot radius)")
-            _, (rows, cols) = ndimage.distance_transform_edt(~mask, return_indices=True)
-            self._nearest[label] = (rows, cols)
-        r, c = self._clip(xy)
-        rows, cols = self._nearest[label]
-        return int(rows[r, c]), int(cols[r, c])
+        return self.regions.nearest(xy, label)
 
     def route(self, start: np.ndarray, goal: np.ndarray, smooth: bool = True, join: bool = True) -> np.ndarray | None:
         """(N, 2) metres from ``start`` to ``goal``, both exactly. ``join``: points off the free space (a pose
@@ -124,7 +111,7 @@ class RouteGrid:
         one region (an expert's path, which must stay free all along)."""
         start, goal = np.asarray(start, float), np.asarray(goal, float)
         if not join:
-            a, b = self._clip(start), self._clip(goal)
+            a, b = self.regions.cell(start), self.regions.cell(goal)
             if not (self.grid.free[a] and self.grid.free[b] and self.labels[a] == self.labels[b]):
                 return None
         goal_cell = self.snap(goal)
