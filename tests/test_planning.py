@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from flona.map_frame import MapFrame
 from flona.planning.astar import astar
-from flona.planning.grid import PlanningGrid, free_space
+from flona.planning.grid import GridRegions, PlanningGrid, free_space
 from flona.planning.paths import path_length, plan_path, resample, shortcut
 from flona.planning.route import RouteGrid
 
@@ -162,3 +163,23 @@ def test_route_grid_avoiding_goes_round_a_bump_where_there_is_room():
     assert np.linalg.norm(around[:, None] - np.array([0.0, 0.0]), axis=-1).min() >= 0.25
     assert np.array_equal(grid.route(start, goal), straight)  # the scene's own grid is unchanged
     assert (grid.avoiding(np.zeros((0, 2)), 0.3, 50.0).graph != grid.graph).nnz == 0
+
+
+def test_grid_regions_give_the_nearest_cell_of_the_asked_region():
+    fine = np.ones((100, 100), bool)
+    fine[:, 48:52] = False  # two rooms; coarse columns 9 and 10 (5 px each) touch the wall
+    grid = PlanningGrid.from_free_space(fine, MapFrame(100, 100, 0.01), 0.05)
+    labels = ndimage.label(grid.free)[0]
+    regions = GridRegions(grid, labels)
+    left, right = labels[10, 0], labels[10, 19]
+    assert left and right and left != right
+    wall = grid.cell_centers([[10, 9]])[0]
+    assert regions.cell(wall) == (10, 9)
+    assert regions.nearest(wall, right) == (10, 11) and regions.nearest(wall, left) == (10, 8)
+    assert regions.nearest(wall) == (10, 8)  # any region: the closer one
+    far = grid.cell_centers([[10, 19]])[0] + [5.0, 0.0]  # metres off the map: clipped to its edge first
+    assert regions.cell(far) == (10, 19) and regions.nearest(far, left) == (10, 8)
+    with pytest.raises(ValueError, match="shape"):
+        GridRegions(grid, labels[:-1])
+    with pytest.raises(ValueError, match="no free cell"):
+        GridRegions(grid, np.zeros_like(labels)).nearest(wall, 3)
