@@ -13,6 +13,7 @@ the first setting, and SR [95 %] / SPL at tau_c = 50, tau_d = 0.3 m:
   unless named);
 - ``ddpm10``: the agent keeps frame and floor-plan tokens; DDPM in 10 steps, 8 samples per plan;
 - ``ddpm3``: the same with DDPM in 3 of its 10 steps (t = 6, 3, 0: the default recipe's sampler);
+- ``ddpm3_2``: the same with 2 samples per plan (not run unless named);
 - ``ddim3``: DDIM in 3 steps (not run unless named).
 
 Each setting writes a full run dir (under a temporary folder, removed after). Run it on a quiet machine.
@@ -39,6 +40,7 @@ SETTINGS = {
     "reencode": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=10", "evaluation.num_samples=8"],
     "ddpm10": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=10", "evaluation.num_samples=8"],
     "ddpm3": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
+    "ddpm3_2": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=2"],
     "ddim3": ["evaluation.sampler=ddim", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
 }
 
