@@ -28,7 +28,7 @@ run: install
 		hydra.run.dir=$(RUN)/eval_loc_gt
 	$(PY) -m flona.report $(RUN)/eval_loc_astar_gt $(RUN)/eval_route_gt $(RUN)/eval_loc_gt --out $(RUN)/results.md
 
-# Every table of the paper: make study (study=quick, about 170 minutes here, estimated), make study STUDY=smoke
+# Every table of the paper: make study (study=quick, 144 minutes here), make study STUDY=smoke
 STUDY ?= quick
 study: install
 	$(PY) -m flona.study study=$(STUDY)

@@ -1,9 +1,6 @@
-# The default world on this kind of machine (2 CPU cores), sized to end within 150 minutes; estimated from the
-# README's measurements at about 115 min before its first run:
-#   worlds: the 0.85 m world (0 if data/small is there) and the 1.70 m world, 5.7 min each: 6-12 min
-#   training (two jobs at a time): Loc-FloDiff 6 epochs ~15 min (and ~15 more for the one trained with pose
-#     noise), Naive 4 ~10, Loc-Diff 4 ~9, two localizers of 3 epochs ~7 each: ~63 min of work
-#   evaluation, 200 episodes a method: ~45 min of work, most of it the three driven by a localizer
+# The default world on this kind of machine (2 CPU cores), sized to end within 150 minutes. Measured on a fresh
+# clone: 144 min (worlds 10.7, training 48.8, evaluation 84.3; the longest jobs: Loc-FloDiff driven by the 1.70 m
+# localizer, 57 min, and Naive-FloDiff, 37 min, whose failing episodes run to the limits).
 name: quick               # jobs live in ${paths.output_dir}/study/<name>/jobs: a later run of the same name reuses them
 world: small              # world preset of every job
 world_overrides: []       # world.<key>=... given to every job (and to the generator)
