@@ -128,3 +128,19 @@ def test_study_killed_anywhere_continues_to_the_same_report(smoke_study, tmp_pat
     assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # the finished trainings were reused
     report = (tmp_path / "r" / "report.md").read_text()
     assert comparable(report) == comparable((reference_dir / "report.md").read_text())
+
+
+def test_a_job_ends_its_wandb_run(monkeypatch):
+    """A parallel launcher's worker runs several jobs: each must end its wandb run, or the next job logs into it."""
+    import types
+
+    from flona import config
+
+    finished = []
+    fake = types.SimpleNamespace(run=object(), finish=lambda: finished.append(True))
+    monkeypatch.setitem(sys.modules, "wandb", fake)
+    config._finish_wandb_run()
+    assert finished == [True]
+    fake.run = None  # no run open: nothing to end
+    config._finish_wandb_run()
+    assert finished == [True]

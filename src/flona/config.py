@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -36,8 +37,11 @@ def hydra_main(config_name: str) -> Callable[[Callable[[DictConfig], Any]], Call
         @functools.wraps(task)
         def guarded(cfg: DictConfig) -> Any:
             _default_start_method()
-            with boundary():
-                return task(cfg)
+            try:
+                with boundary():
+                    return task(cfg)
+            finally:
+                _finish_wandb_run()
 
         return entry_point(hydra.main(config_path=CONFIG_DIR, config_name=config_name,
                                       version_base=HYDRA_VERSION_BASE)(guarded))
@@ -53,6 +57,14 @@ def _default_start_method() -> None:
 
     if mp.get_start_method(allow_none=True) not in (None, *mp.get_all_start_methods()):
         mp.set_start_method(None, force=True)
+
+
+def _finish_wandb_run() -> None:
+    """A job ends its wandb run: the parallel launcher's workers run several jobs in one process, and a run left
+    open would take the next job's logs."""
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and getattr(wandb, "run", None) is not None:
+        wandb.finish()
 
 
 def to_dataclass(cls: type[T], node: Any, where: str) -> T:
