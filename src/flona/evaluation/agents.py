@@ -59,14 +59,14 @@ class LocAStarAgent:
         self.radius, self.cell, self.spacing, self.horizon, self.smooth = robot_radius, cell, spacing, horizon, smooth
         self._regions: dict[str, GridRegions] = {}
 
-    def _grid(self, obs: Observation) -> GridRegions:
+    def _regions_of(self, obs: Observation) -> GridRegions:
         if obs.scene not in self._regions:
             self._regions[obs.scene] = _floor_plan_regions(obs.floor_plan, obs.map_frame, self.radius, self.cell)
         return self._regions[obs.scene]
 
     def path(self, obs: Observation) -> np.ndarray:
         """(N, 2) metres from the estimate to the goal."""
-        g = self._grid(obs)
+        g = self._regions_of(obs)
         goal_cell = g.nearest(obs.goal, 0)
         start_cell = g.nearest(obs.position, int(g.labels[goal_cell]))
         start = obs.position if g.grid.to_cell(obs.position) == start_cell else g.grid.cell_centers([start_cell])[0]

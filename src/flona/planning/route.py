@@ -52,7 +52,6 @@ class RouteGrid:
         labels = np.zeros(free.shape, np.int64)
         labels[free] = region + 1
         self.regions = GridRegions(self.grid, labels)
-        self.labels = labels
         self._towards: dict[int, np.ndarray] = {}  # goal cell index -> Dijkstra predecessors (the last few goals)
 
     def _edge_list(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -99,6 +98,11 @@ class RouteGrid:
                 self._towards.pop(next(iter(self._towards)))
             _, self._towards[goal] = dijkstra(self.graph, directed=False, indices=goal, return_predecessors=True)
         return self._towards[goal]
+
+    @property
+    def labels(self) -> np.ndarray:
+        """(h, w) int: 0 off the free space, 1, 2, ... per region of the graph."""
+        return self.regions.labels
 
     def snap(self, xy: np.ndarray, label: int = 0) -> tuple[int, int]:
         """The free cell of region ``label`` (0: any region) nearest to ``xy`` (metres)."""
