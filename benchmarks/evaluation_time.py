@@ -1,7 +1,7 @@
 """Evaluation time: a Loc-FloDiff checkpoint's default evaluation against the re-planning it replaced.
 
     python benchmarks/evaluation_time.py --ckpt <loc_gt run>/checkpoints/last.ckpt [--root data/small]
-                                         [--episodes 240] [--settings reencode ddpm10 ddpm3]
+                                         [--episodes 240] [--settings reencode ddpm10 ddpm3] [--workers 0 2]
 
 Runs ``flona.evaluate`` (+experiment=loc_gt, GT pose, paper protocol, seed 0, bump memory) on the same first
 ``--episodes`` test episodes in each setting and prints the wall time, episodes per minute, the speed-up over
@@ -16,7 +16,9 @@ the first setting, and SR [95 %] / SPL at tau_c = 50, tau_d = 0.3 m:
 - ``ddpm3_2``: the same with 2 samples per plan (not run unless named);
 - ``ddim3``: DDIM in 3 steps (not run unless named).
 
-Each setting writes a full run dir (under a temporary folder, removed after). Run it on a quiet machine.
+Each setting runs once per ``--workers`` count (``evaluation.workers``: simulation worker processes, 0: in
+this process; the trajectories do not depend on it) and writes a full run dir (under a temporary folder,
+removed after). Run it on a quiet machine.
 """
 
 from __future__ import annotations
@@ -67,22 +69,23 @@ class ReencodingAgent(FloDiffAgent):
         return {key: torch.from_numpy(np.stack([r[key] for r in rows])) for key in rows[0]}
 
 
-def run(setting: str, ckpt: str, root: str, episodes: int, out: Path) -> dict:
+def run(setting: str, workers: int, ckpt: str, root: str, episodes: int, out: Path) -> dict:
     make_agent = evaluate_module.make_agent
     if setting.startswith("reencode"):
         evaluate_module.make_agent = lambda cfg: ReencodingAgent.like(make_agent(cfg))
+    run_dir = out / f"{setting}_w{workers}"
     try:
         cfg = compose("evaluate", ["+experiment=loc_gt", f"ckpt_path={ckpt}", f"data.root={root}",
                                    f"evaluation.max_episodes={episodes}", "evaluation.plots=0",
-                                   "evaluation.progress=false", "logger=none", f"run_dir={out / setting}",
-                                   *SETTINGS[setting]])
+                                   "evaluation.progress=false", "logger=none", f"run_dir={run_dir}",
+                                   f"evaluation.workers={workers}", *SETTINGS[setting]])
         t = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()):  # its tables: the summary below has them
             evaluate_module.evaluate(cfg)
         seconds = time.perf_counter() - t
     finally:
         evaluate_module.make_agent = make_agent
-    metrics = json.loads((out / setting / "metrics.json").read_text())
+    metrics = json.loads((run_dir / "metrics.json").read_text())
     return {"seconds": seconds, "episodes": metrics["episodes"], "sr": metrics["sr"]["0.3"]["50"],
             "sr_ci": metrics["sr_ci"]["0.3"]["50"], "spl": metrics["spl"]["0.3"]["50"]}
 
@@ -93,20 +96,22 @@ def main() -> None:
     parser.add_argument("--root", default="data/small", help="the world whose test episodes are rolled out")
     parser.add_argument("--episodes", type=int, default=240, help="the first this many test episodes")
     parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=["reencode", "ddpm10", "ddpm3"])
+    parser.add_argument("--workers", type=int, nargs="+", default=[0], help="evaluation.workers counts to run")
     args = parser.parse_args()
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for setting in args.settings:
-            rows[setting] = run(setting, args.ckpt, args.root, args.episodes, Path(tmp))
-            r = rows[setting]
-            print(f"{setting}: {r['seconds'] / 60:.2f} min, SR {r['sr']:.1f}", flush=True)
-    base = rows[args.settings[0]]["seconds"]
-    print(f"\n{'setting':<10} {'episodes':>8} {'minutes':>8} {'episodes/min':>12} {'speed-up':>8}  "
+            for workers in args.workers:
+                rows[setting, workers] = r = run(setting, workers, args.ckpt, args.root, args.episodes, Path(tmp))
+                print(f"{setting}, {workers} workers: {r['seconds'] / 60:.2f} min, SR {r['sr']:.1f}", flush=True)
+    base = next(iter(rows.values()))["seconds"]
+    print(f"\n{'setting':<10} {'workers':>7} {'episodes':>8} {'minutes':>8} {'episodes/min':>12} {'speed-up':>8}  "
           "SR @ 50 [95 %] / SPL")
-    for setting, r in rows.items():
+    for (setting, workers), r in rows.items():
         lo, hi = r["sr_ci"]
-        print(f"{setting:<10} {r['episodes']:>8} {r['seconds'] / 60:>8.2f} {60 * r['episodes'] / r['seconds']:>12.1f} "
-              f"{base / r['seconds']:>7.2f}x  {r['sr']:.1f} [{lo:.1f}, {hi:.1f}] / {r['spl']:.1f}")
+        print(f"{setting:<10} {workers:>7} {r['episodes']:>8} {r['seconds'] / 60:>8.2f} "
+              f"{60 * r['episodes'] / r['seconds']:>12.1f} {base / r['seconds']:>7.2f}x  "
+              f"{r['sr']:.1f} [{lo:.1f}, {hi:.1f}] / {r['spl']:.1f}")
 
 
 if __name__ == "__main__":

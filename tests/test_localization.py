@@ -272,6 +272,18 @@ def test_training_step_runs_and_localize_restores_the_mode():
     assert model.net.training and torch.allclose(single[0], batched[0], atol=1e-5)
 
 
+def test_cosine_learning_rate_decays_over_the_run_and_unknown_schedules_are_refused():
+    trainer = L.Trainer(max_epochs=2, accelerator="cpu", logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0)
+    model = tiny_model(lr=1e-3, lr_schedule="cosine", min_lr_ratio=0.1)
+    trainer.fit(model, DataLoader(synthetic_batches(n=2), batch_size=None))
+    factor = trainer.lr_scheduler_configs[0].scheduler.lr_lambdas[0]
+    assert [round(factor(s), 6) for s in (0, 2, 4)] == [1.0, 0.55, 0.1]  # 4 steps, no warm-up
+    assert trainer.optimizers[0].param_groups[0]["lr"] == pytest.approx(1e-4)
+    with pytest.raises(ValueError, match="model.lr_schedule"):
+        tiny_model(lr_schedule="step")
+
+
 def test_dataset_yields_documented_shapes(micro_world):
     frames = LocalizerFrames(micro_world, "train", image_size=32, columns=8, max_frames=20, seed=0)
     sample = frames[0]

@@ -16,6 +16,8 @@ num_heads: 8
 dropout: 0.0
 lr: 1.0e-3                # Adam
 weight_decay: 0.0
+lr_schedule: constant     # constant (F3Loc) | cosine: decayed over the run to min_lr_ratio x lr
+min_lr_ratio: 0.0
 cosine_weight: 20.0       # loss = L1 + cosine_weight * (1 - cosine similarity)
 fov: ${oc.select:world.camera.fov,45.0}   # degrees; used when a batch or caller gives none
 ray_spacing: 5.0          # degrees between the rays matched against the table (a multiple of 360 / data.table_orientations; F3Loc: 10)

@@ -36,7 +36,8 @@ def make_agent(cfg: DictConfig):
     read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))
     from flona.policies import FloDiffPolicy
 
-    policy = FloDiffPolicy.load_from_checkpoint(cfg.ckpt_path, map_location=ev.device)
+    # eval mode once: a plan in training mode would switch every submodule's mode twice (5 % of a rollout)
+    policy = FloDiffPolicy.load_from_checkpoint(cfg.ckpt_path, map_location=ev.device).eval()
     policy.set_sampler(ev.sampler, ev.diffusion_steps, keys=("evaluation.sampler", "evaluation.diffusion_steps"))
     return FloDiffAgent(policy, context_size=policy.hparams.context_size, image_size=policy.hparams.image_size,
                         num_samples=int(ev.num_samples), device=ev.device,

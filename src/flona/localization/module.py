@@ -19,6 +19,7 @@ from flona.localization.filter import HistogramFilter, TableMatcher, calibrated_
 from flona.localization.metrics import recall
 from flona.localization.network import ColumnDepthNet
 from flona.localization.table import RayTable
+from flona.lr_schedules import LR_SCHEDULES, with_lr_schedule
 from flona.networks.modes import evaluation_mode
 
 
@@ -26,7 +27,8 @@ class F3LocLocalizer(L.LightningModule):
     """Column-depth network + loss L1 + ``cosine_weight`` x (1 - cosine similarity) + table matching.
 
     Network: ``backbone`` ... ``dropout`` (see ``ColumnDepthNet``); depth bins: ``num_bins`` uniform in
-    d^``bin_exponent`` on [``d_min``, ``d_max``] metres; optimiser: Adam(``lr``, ``weight_decay``);
+    d^``bin_exponent`` on [``d_min``, ``d_max``] metres; optimiser: Adam(``lr``, ``weight_decay``) with the
+    learning rate ``lr_schedule`` (constant, F3Loc's, or cosine: decayed to ``min_lr_ratio`` x lr by the end);
     matching: ``fov`` (degrees, used when a batch or call gives none), ``ray_spacing`` (degrees),
     ``num_rays`` (None: as many as the fov covers), ``temperature`` (lambda of exp(-L1 / lambda));
     validation localizes up to ``val_localize_frames`` frames per epoch (0 disables the recall metrics) and,
@@ -37,7 +39,8 @@ class F3LocLocalizer(L.LightningModule):
     def __init__(self, backbone: str = "resnet50", pretrained: bool = False, features_only: bool = True,
                  feature_index: int = -1, num_columns: int = 40, num_bins: int = 128, d_min: float = 0.1,
                  d_max: float = 15.0, bin_exponent: float = -0.2, embed_dim: int = 128, num_heads: int = 8,
-                 dropout: float = 0.0, lr: float = 1e-3, weight_decay: float = 0.0, cosine_weight: float = 20.0,
+                 dropout: float = 0.0, lr: float = 1e-3, weight_decay: float = 0.0, lr_schedule: str = "constant",
+                 min_lr_ratio: float = 0.0, cosine_weight: float = 20.0,
                  fov: float = 45.0, ray_spacing: float = 10.0, num_rays: int | None = None,
                  temperature: float = 40.0, val_localize_frames: int = 256, calibrate_temperature: bool = False):
         super().__init__()
@@ -47,6 +50,8 @@ class F3LocLocalizer(L.LightningModule):
         self.bins = DepthBins(num_bins, d_min, d_max, bin_exponent)
         if not temperature > 0:
             raise ValueError(f"model.temperature must be positive, got {temperature}")
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"model.lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
         self._val_pred: list[np.ndarray] = []
         self._val_gt: list[np.ndarray] = []
         self._val_nll: list[np.ndarray] = []
@@ -108,7 +113,10 @@ class F3LocLocalizer(L.LightningModule):
         self._val_pred, self._val_gt, self._val_nll = [], [], []
 
     def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        h = self.hparams
+        optimizer = torch.optim.Adam(self.parameters(), lr=h.lr, weight_decay=h.weight_decay)
+        return with_lr_schedule(optimizer, self.trainer, h.lr_schedule, min_lr_ratio=h.min_lr_ratio,
+                                key="model.lr_schedule")
 
     def localize(self, images: torch.Tensor, tables: RayTable | Sequence[RayTable],
                  fov: float | Sequence[float] | None = None) -> np.ndarray:

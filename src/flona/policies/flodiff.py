@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -41,6 +40,7 @@ from torch import nn
 
 from flona.config import to_dataclass
 from flona.data.inputs import InputConfig
+from flona.lr_schedules import LR_SCHEDULES, with_lr_schedule
 from flona.networks import ConditionalUnet1D, ContextFusion, FloorPlanEncoder, MLPHead, ObservationEncoder
 from flona.networks.modes import evaluation_mode
 from flona.policies.normalizer import ActionNormalizer
@@ -262,8 +262,8 @@ class FloDiffPolicy(L.LightningModule):
         self.optimizer_cfg: OptimizerConfig = cfg["optimizer"]
         self.lr_scheduler_cfg: LRSchedulerConfig = cfg["lr_scheduler"]
         self.ema_cfg: EMAConfig = cfg["ema"]
-        if self.lr_scheduler_cfg.name not in ("constant", "cosine"):
-            raise ValueError(f"model.lr_scheduler.name must be 'constant' or 'cosine', "
+        if self.lr_scheduler_cfg.name not in LR_SCHEDULES:
+            raise ValueError(f"model.lr_scheduler.name must be one of {LR_SCHEDULES}, "
                              f"got {self.lr_scheduler_cfg.name!r}")
         multiple = 2 ** (len(cfg["unet"].down_dims) - 1)
         if horizon % multiple:
@@ -508,23 +508,8 @@ class FloDiffPolicy(L.LightningModule):
         optimizer = torch.optim.AdamW(self.net.parameters(), lr=o.lr, weight_decay=o.weight_decay,
                                       betas=tuple(o.betas), fused=o.fused)
         s = self.lr_scheduler_cfg
-        if s.name == "constant":
-            return optimizer
-        total = int(self.trainer.estimated_stepping_batches)
-        per_epoch = total / max(1, self.trainer.max_epochs) if (self.trainer.max_epochs or 0) > 0 else \
-            self.trainer.num_training_batches / self.trainer.accumulate_grad_batches
-        if not math.isfinite(per_epoch):
-            raise ValueError("lr_scheduler cosine needs a sized training dataloader to count epochs")
-        warmup = int(round(s.warmup_epochs * per_epoch))
-
-        def factor(step: int) -> float:
-            if step < warmup:
-                return (step + 1) / warmup
-            progress = min(1.0, (step - warmup) / max(1, total - warmup))
-            return s.min_lr_ratio + (1.0 - s.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+        return with_lr_schedule(optimizer, self.trainer, s.name, s.warmup_epochs, s.min_lr_ratio,
+                                key="model.lr_scheduler.name")
 
     # ---------------------------------------------------------------- inference
 
