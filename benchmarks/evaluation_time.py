@@ -1,19 +1,18 @@
 """Evaluation time: a Loc-FloDiff checkpoint's default evaluation against the re-planning it replaced.
 
     python benchmarks/evaluation_time.py --ckpt <loc_gt run>/checkpoints/last.ckpt [--root data/small]
-                                         [--episodes 240] [--settings reencode ddpm10 ddpm3] [--workers 0 2]
+                                         [--episodes 240] [--settings reencode ddpm3 ddpm3_2] [--workers 0 2]
 
 Runs ``flona.evaluate`` (+experiment=loc_gt, GT pose, paper protocol, seed 0, bump memory) on the same first
 ``--episodes`` test episodes in each setting and prints the wall time, episodes per minute, the speed-up over
 the first setting, and SR [95 %] / SPL at tau_c = 50, tau_d = 0.3 m:
 
 - ``reencode``: every plan encodes its C+1 frames and the floor plan again (the policy's image inputs, as the
-  agent did before it kept tokens), DDPM in 10 steps, 8 samples per plan (the evaluation's number);
-- ``reencode2``: the same with 2 samples per plan (the evaluation's default before it averaged 8; not run
-  unless named);
+  agent did before it kept tokens), DDPM in 10 steps, 8 samples per plan (the evaluation before);
+- ``reencode2``: the same with 2 samples per plan (not run unless named);
 - ``ddpm10``: the agent keeps frame and floor-plan tokens; DDPM in 10 steps, 8 samples per plan;
 - ``ddpm3``: the same with DDPM in 3 of its 10 steps (t = 6, 3, 0: the default recipe's sampler);
-- ``ddpm3_2``: the same with 2 samples per plan (not run unless named);
+- ``ddpm3_2``: the same with 2 samples per plan (the default evaluation of the default recipe);
 - ``ddim3``: DDIM in 3 steps (not run unless named).
 
 Each setting runs once per ``--workers`` count (``evaluation.workers``: simulation worker processes, 0: in
@@ -95,7 +94,7 @@ def main() -> None:
     parser.add_argument("--ckpt", required=True, help="a Loc-FloDiff(GT) checkpoint (+experiment=loc_gt)")
     parser.add_argument("--root", default="data/small", help="the world whose test episodes are rolled out")
     parser.add_argument("--episodes", type=int, default=240, help="the first this many test episodes")
-    parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=["reencode", "ddpm10", "ddpm3"])
+    parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=["reencode", "ddpm3", "ddpm3_2"])
     parser.add_argument("--workers", type=int, nargs="+", default=[0], help="evaluation.workers counts to run")
     args = parser.parse_args()
     rows = {}

@@ -28,7 +28,9 @@ evaluation:
   bump_radius: 0.3        # > 0: the route cue avoids, within this many metres, where the robot bumped (0: off,
   #                         the paper's agent); route-cue agents only (FloDiff with the route cue, agent=route)
   bump_weight: 50.0       #   at 1 + this many times the cost per metre (still through where there is no other way)
-  num_samples: 8          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default)
+  num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default: on the
+  #                         same 240 pairs 2 gave the SR of 8, 91.7 %, with GT pose and 88.3 vs 86.2 % at 0.3 m of
+  #                         pose noise, in 0.68 of the time; benchmarks/evaluation_time.py)
   policy_batch_size: 16   # the policy always runs on exactly this many observations (padded): its float
   #                         arithmetic, and so every trajectory, then does not depend on batch_size, on the
   #                         episodes sharing a round or on a resumption; keep it a multiple of 8 (the CPU
