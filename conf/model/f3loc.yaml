@@ -16,7 +16,7 @@ num_heads: 8
 dropout: 0.0
 lr: 1.0e-3                # Adam
 weight_decay: 0.0
-lr_schedule: constant     # constant (F3Loc) | cosine: decayed over the run to min_lr_ratio x lr
+lr_schedule: constant     # constant (F3Loc) | cosine: decayed over the run to min_lr_ratio x lr (worse after 7 epochs here)
 min_lr_ratio: 0.0
 cosine_weight: 20.0       # loss = L1 + cosine_weight * (1 - cosine similarity)
 fov: ${oc.select:world.camera.fov,45.0}   # degrees; used when a batch or caller gives none
