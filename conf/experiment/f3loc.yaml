@@ -11,4 +11,5 @@ data:
   frames_per_epoch: 8000   # ... a new draw of 8 k of them every epoch
   augment: true
 trainer:
-  max_epochs: 7            # 56 k frames seen, 13.6 min here (5 epochs: depth error 0.34 m, R@1 m 31.4 %; 7: 0.28, 33.4)
+  max_epochs: 9            # 72 k frames seen, 15.5 min here (depth error 0.26 m, R@1 m 37.3 %; 7 epochs: 0.28, 33.4)
+  check_val_every_n_epoch: 3   # validation (and the temperature's calibration) takes 30 s: after epochs 3, 6, 9
