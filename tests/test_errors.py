@@ -63,6 +63,9 @@ def test_bad_input_in_the_run_and_in_the_command_line(micro_world, tmp_path, mon
     assert err == "error: Missing mandatory value: data.root\n"
     err = run(train.main, ["+experiment=loc_astar_gt", f"data.root={micro_world}"], monkeypatch, capsys)
     assert "nothing to train" in err and "python -m flona.evaluate +experiment=loc_astar_gt" in err
+    err = run(train.main, train_args(micro_world, tmp_path, "trainer.max_epochs=4", "trainer.check_val_every_n_epoch=3"),
+              monkeypatch, capsys)
+    assert err.startswith("error: trainer.max_epochs=4 is not a multiple of trainer.check_val_every_n_epoch=3")
 
 
 def test_full_error_shows_the_traceback(world, tmp_path, monkeypatch):

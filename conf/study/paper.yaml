@@ -19,7 +19,7 @@ train:
   loc_gt: [trainer.max_epochs=10]
   naive: [trainer.max_epochs=10]
   loc_diff: [trainer.max_epochs=10]
-  localizer: [trainer=gpu, trainer.max_epochs=10, data.num_workers=8]
+  localizer: [trainer=gpu, trainer.max_epochs=10, trainer.check_val_every_n_epoch=1, data.num_workers=8]
 evaluate:
   episodes: null          # all 500
   plots: 6

@@ -26,7 +26,8 @@ train:
   loc_diff: []
   localizer: [model.backbone=test_resnet, model.num_bins=16, model.embed_dim=32, model.num_heads=4,
               model.val_localize_frames=8, data.image_size=32, data.batch_size=4, data.num_workers=0,
-              data.frames_per_epoch=8, data.max_val_frames=8, trainer.max_epochs=1, callbacks.progress=null,
+              data.frames_per_epoch=8, data.max_val_frames=8, trainer.max_epochs=1, trainer.check_val_every_n_epoch=1,
+              callbacks.progress=null,
               trainer.enable_model_summary=false]
 evaluate:
   episodes: 2

@@ -32,6 +32,16 @@ def resume_checkpoint(cfg: DictConfig, run_dir: Path) -> str | None:
     return str(last)
 
 
+def check_last_epoch_validated(trainer_cfg: DictConfig) -> None:
+    """The last epoch must be validated: train_metrics.json and the localizer's calibrated temperature come
+    from the last validation."""
+    every, epochs = trainer_cfg.get("check_val_every_n_epoch"), trainer_cfg.get("max_epochs")
+    if every and epochs and epochs > 0 and epochs % every:
+        raise ConfigError(f"trainer.max_epochs={epochs} is not a multiple of trainer.check_val_every_n_epoch={every}: "
+                          "the last epochs would not be validated, so the final metrics (and a localizer's "
+                          "calibrated temperature) would describe an older network")
+
+
 def train(cfg: DictConfig) -> dict:
     """Fit ``cfg.model`` on ``cfg.data``; returns the final validation metrics (also in ``train_metrics.json``)."""
     silence_library_noise()
@@ -53,6 +63,7 @@ def train(cfg: DictConfig) -> dict:
         del ckpt
     if getattr(model, "normalizer_cfg", None) is not None and model.normalizer_cfg.fit and ckpt_path is None:
         model.fit_normalizer(datamodule.training_labels())  # a resumed run restores it from the checkpoint
+    check_last_epoch_validated(cfg.trainer)
     loggers = build_loggers(cfg)
     with config_errors("trainer", MisconfigurationException):
         trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, plugins=[AtomicCheckpointIO()],
