@@ -10,15 +10,17 @@ import torch
 LR_SCHEDULES = ("constant", "cosine")
 
 
-def with_lr_schedule(optimizer: torch.optim.Optimizer, trainer: L.Trainer, name: str, warmup_epochs: float = 0.0,
-                     min_lr_ratio: float = 0.0, key: str = "lr_scheduler.name"):
-    """``optimizer`` as ``configure_optimizers`` returns it under the schedule ``name``: ``constant`` (the
-    optimizer alone) or ``cosine``: a linear warm-up over ``warmup_epochs`` then a cosine decay to
-    ``min_lr_ratio`` x lr at the last step, stepped per optimizer step. ``key`` names the setting in errors."""
+def with_lr_schedule(optimizer: torch.optim.Optimizer, module: L.LightningModule, name: str,
+                     warmup_epochs: float = 0.0, min_lr_ratio: float = 0.0, key: str = "lr_scheduler.name"):
+    """``optimizer`` as ``module.configure_optimizers`` returns it under the schedule ``name``: ``constant``
+    (the optimizer alone; no trainer needed) or ``cosine``: a linear warm-up over ``warmup_epochs`` then a
+    cosine decay to ``min_lr_ratio`` x lr at the last step of the module's trainer, stepped per optimizer
+    step. ``key`` names the setting in errors."""
     if name not in LR_SCHEDULES:
         raise ValueError(f"{key} must be one of {LR_SCHEDULES}, got {name!r}")
     if name == "constant":
         return optimizer
+    trainer = module.trainer
     total = int(trainer.estimated_stepping_batches)
     per_epoch = total / max(1, trainer.max_epochs) if (trainer.max_epochs or 0) > 0 else \
         trainer.num_training_batches / trainer.accumulate_grad_batches

@@ -115,7 +115,7 @@ class F3LocLocalizer(L.LightningModule):
     def configure_optimizers(self):
         h = self.hparams
         optimizer = torch.optim.Adam(self.parameters(), lr=h.lr, weight_decay=h.weight_decay)
-        return with_lr_schedule(optimizer, self.trainer, h.lr_schedule, min_lr_ratio=h.min_lr_ratio,
+        return with_lr_schedule(optimizer, self, h.lr_schedule, min_lr_ratio=h.min_lr_ratio,
                                 key="model.lr_schedule")
 
     def localize(self, images: torch.Tensor, tables: RayTable | Sequence[RayTable],

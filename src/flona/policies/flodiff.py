@@ -508,7 +508,7 @@ class FloDiffPolicy(L.LightningModule):
         optimizer = torch.optim.AdamW(self.net.parameters(), lr=o.lr, weight_decay=o.weight_decay,
                                       betas=tuple(o.betas), fused=o.fused)
         s = self.lr_scheduler_cfg
-        return with_lr_schedule(optimizer, self.trainer, s.name, s.warmup_epochs, s.min_lr_ratio,
+        return with_lr_schedule(optimizer, self, s.name, s.warmup_epochs, s.min_lr_ratio,
                                 key="model.lr_scheduler.name")
 
     # ---------------------------------------------------------------- inference
