@@ -29,8 +29,8 @@ evaluation:
   #                         the paper's agent); route-cue agents only (FloDiff with the route cue, agent=route)
   bump_weight: 50.0       #   at 1 + this many times the cost per metre (still through where there is no other way)
   num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default: on the
-  #                         same 240 pairs 2 gave the SR of 8, 91.7 %, with GT pose and 88.3 vs 86.2 % at 0.3 m of
-  #                         pose noise, in 0.68 of the time; benchmarks/evaluation_time.py)
+  #                         same 240 pairs 2 gave the SR of 8, 91.7 % [87.5, 94.5], with GT pose and 88.3 [83.7, 91.8]
+  #                         vs 86.2 [81.3, 90.0] % at 0.3 m of pose noise, in 0.68 of the time; evaluation_time.py)
   policy_batch_size: 16   # the policy always runs on exactly this many observations (padded): its float
   #                         arithmetic, and so every trajectory, then does not depend on batch_size, on the
   #                         episodes sharing a round or on a resumption; keep it a multiple of 8 (the CPU

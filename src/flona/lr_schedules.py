@@ -10,14 +10,19 @@ import torch
 LR_SCHEDULES = ("constant", "cosine")
 
 
+def check_lr_schedule(name: str, key: str) -> None:
+    """Refuses a schedule ``name`` that is not one of ``LR_SCHEDULES``; ``key`` names the setting."""
+    if name not in LR_SCHEDULES:
+        raise ValueError(f"{key} must be one of {LR_SCHEDULES}, got {name!r}")
+
+
 def with_lr_schedule(optimizer: torch.optim.Optimizer, module: L.LightningModule, name: str,
                      warmup_epochs: float = 0.0, min_lr_ratio: float = 0.0, key: str = "lr_scheduler.name"):
     """``optimizer`` as ``module.configure_optimizers`` returns it under the schedule ``name``: ``constant``
     (the optimizer alone; no trainer needed) or ``cosine``: a linear warm-up over ``warmup_epochs`` then a
     cosine decay to ``min_lr_ratio`` x lr at the last step of the module's trainer, stepped per optimizer
     step. ``key`` names the setting in errors."""
-    if name not in LR_SCHEDULES:
-        raise ValueError(f"{key} must be one of {LR_SCHEDULES}, got {name!r}")
+    check_lr_schedule(name, key)
     if name == "constant":
         return optimizer
     trainer = module.trainer

@@ -19,7 +19,7 @@ from flona.localization.filter import HistogramFilter, TableMatcher, calibrated_
 from flona.localization.metrics import recall
 from flona.localization.network import ColumnDepthNet
 from flona.localization.table import RayTable
-from flona.lr_schedules import LR_SCHEDULES, with_lr_schedule
+from flona.lr_schedules import check_lr_schedule, with_lr_schedule
 from flona.networks.modes import evaluation_mode
 
 
@@ -50,8 +50,7 @@ class F3LocLocalizer(L.LightningModule):
         self.bins = DepthBins(num_bins, d_min, d_max, bin_exponent)
         if not temperature > 0:
             raise ValueError(f"model.temperature must be positive, got {temperature}")
-        if lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"model.lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
+        check_lr_schedule(lr_schedule, "model.lr_schedule")
         self._val_pred: list[np.ndarray] = []
         self._val_gt: list[np.ndarray] = []
         self._val_nll: list[np.ndarray] = []

@@ -40,7 +40,7 @@ from torch import nn
 
 from flona.config import to_dataclass
 from flona.data.inputs import InputConfig
-from flona.lr_schedules import LR_SCHEDULES, with_lr_schedule
+from flona.lr_schedules import check_lr_schedule, with_lr_schedule
 from flona.networks import ConditionalUnet1D, ContextFusion, FloorPlanEncoder, MLPHead, ObservationEncoder
 from flona.networks.modes import evaluation_mode
 from flona.policies.normalizer import ActionNormalizer
@@ -262,9 +262,7 @@ class FloDiffPolicy(L.LightningModule):
         self.optimizer_cfg: OptimizerConfig = cfg["optimizer"]
         self.lr_scheduler_cfg: LRSchedulerConfig = cfg["lr_scheduler"]
         self.ema_cfg: EMAConfig = cfg["ema"]
-        if self.lr_scheduler_cfg.name not in LR_SCHEDULES:
-            raise ValueError(f"model.lr_scheduler.name must be one of {LR_SCHEDULES}, "
-                             f"got {self.lr_scheduler_cfg.name!r}")
+        check_lr_schedule(self.lr_scheduler_cfg.name, "model.lr_scheduler.name")
         multiple = 2 ** (len(cfg["unet"].down_dims) - 1)
         if horizon % multiple:
             raise ValueError(f"model.horizon {horizon} must be divisible by {multiple} (U-Net down_dims)")
