@@ -8,6 +8,7 @@ defaults:
   - logger: csv
   - pose: gt
   - rollout: paper
+  - metrics: paper        # scoring: paper | authors (SPL's l, collision rule; flona.evaluation.metrics)
   - _self_
 
 experiment: custom

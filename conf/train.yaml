@@ -10,6 +10,7 @@ defaults:
   - callbacks: default
   - pose: gt              # pose source of rollouts (evaluation and the rollout callback)
   - rollout: paper        # rollout protocol: paper | official
+  - metrics: paper        # scoring of rollouts: paper | authors
   - _self_
 
 experiment: custom        # set by +experiment=<name>

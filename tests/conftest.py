@@ -65,13 +65,14 @@ def _seed_and_one_thread():
     torch.set_num_threads(threads)
 
 
-# The released data, by hand: one scene with floors 0 and 1 (test), one with floor 0 (train). Each floor:
+# The released data, by hand: one scene with floors 0 and 1 (test), one with floors 0 and 1 (train). Each floor:
 # map side in px, a wall inside ((row0, row1, col0, col1) px) and a box of furniture (on the
 # traversability map only); its trajectories run along +x at the given y (metres).
 RELEASED_FLOORS = {
     "Adrian_0": ("test", 300, (0, 180, 147, 153), (40, 80, 40, 80), (0.6, 0.9, 1.1)),
     "Adrian_1": ("test", 300, (147, 153, 0, 180), (40, 80, 200, 240), (0.6, 0.9, 1.1)),
     "Beach_0": ("train", 240, (0, 0, 0, 0), (30, 60, 170, 200), (0.3, 0.5, 0.7)),
+    "Beach_1": ("train", 240, (117, 123, 150, 240), (30, 60, 30, 60), (0.3, 0.5, 0.7)),
 }
 RELEASED_TRAJS = {0: 20, 2: 24, 10: 28}  # trajectory id -> frames (ids need not be contiguous)
 

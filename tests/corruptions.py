@@ -125,10 +125,12 @@ def floor_shapes_entry(w: World):
 
 
 def empty_split(w: World):
-    """Only a problem for a run that reads the test split (the validator given ``splits``)."""
-    for entry in w.ds.scenes("test"):
-        shutil.rmtree(entry.dir)
-    return "test", "the test split has no episodes"
+    """Only a problem for a run that reads the val split (the validator given ``splits``): its scenes are
+    there, their episodes are not."""
+    for entry in w.ds.scenes("val"):
+        for traj in entry.dir.glob("traj_*"):
+            shutil.rmtree(traj)
+    return "val", "the val split has no episodes"
 
 
 # Every problem a training run's pre-flight check must stop (floor_shapes.npy is not read by any run).

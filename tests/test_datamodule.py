@@ -60,7 +60,7 @@ def test_distance_in_metres(micro_world):
 
 
 def test_shards_are_disjoint_and_complete(micro_world, cfg):
-    stream = SegmentStream(micro_world, cfg, "train", segments_per_episode=2, seed=0)
+    stream = SegmentStream(FloNaDataset(micro_world), cfg, "train", segments_per_episode=2, seed=0)
     parts = [stream.owned_episodes(rank, 2, worker, 2) for rank in range(2) for worker in range(2)]
     flat = np.concatenate(parts)
     assert set(flat.tolist()) == set(range(len(stream.episode_keys)))
@@ -71,7 +71,7 @@ def test_shards_are_disjoint_and_complete(micro_world, cfg):
 
 
 def test_validation_set_is_fixed(micro_world, cfg):
-    a, b = FixedSegments(micro_world, cfg, "test", 5, seed=3), FixedSegments(micro_world, cfg, "test", 5, seed=3)
+    a, b = FixedSegments(FloNaDataset(micro_world), cfg, "val", 5, seed=3), FixedSegments(FloNaDataset(micro_world), cfg, "val", 5, seed=3)
     assert a.items == b.items
     assert np.array_equal(a[2]["obs_images"], b[2]["obs_images"])
 
@@ -84,8 +84,8 @@ def test_pose_noise_moves_the_inputs_not_the_labels(micro_world):
     def first(std):
         c = SegmentConfig(context_size=3, horizon=8, image_size=32, inputs=InputConfig(condition="relative"),
                           pose_noise_std=std)
-        stream = SegmentStream(micro_world, c, "train", segments_per_episode=2, seed=0)
-        return next(iter(stream)), FixedSegments(micro_world, c, "test", 2, seed=3)[0]
+        stream = SegmentStream(FloNaDataset(micro_world), c, "train", segments_per_episode=2, seed=0)
+        return next(iter(stream)), FixedSegments(FloNaDataset(micro_world), c, "val", 2, seed=3)[0]
 
     clean, clean_val = first(0.0)
     noisy, noisy_val = first(0.5)
@@ -107,16 +107,45 @@ def test_bad_config_is_named():
         SegmentConfig(horizon=32, goal_max_offset=10)
 
 
-def test_released_data_trains(released_pair):
-    """The 96 px copy of the released data: floor 0 and floor 1 scenes, its floor plans from map.png."""
+def test_released_data_trains(released_pair, capsys):
+    """The 96 px copy of the released data: floor 0 and floor 1 scenes, its floor plans from map.png; it has no
+    val split, so one of its two train scenes is held out (data.val_scenes=auto), said so."""
     dm = FloNaDataModule(str(released_pair[1]), horizon=8, image_size=32, batch_size=4, num_workers=0, val_samples=4)
+    held = [s.name for s in dm.dataset.scenes("val")]
+    assert len(held) == 1 and "has no val split: validating on 1 of its 2 train scenes" in capsys.readouterr().out
     dm.setup()
     batch = next(iter(dm.train_dataloader()))
     assert batch["obs_images"].shape == (4, 4, 3, 32, 32) and batch["waypoints"].shape == (4, 8, 2)
     ds = FloNaDataset(released_pair[1])
-    plan = torch.from_numpy(prepare_image(ds.map("Beach_0"), 32, square="pad"))
-    assert all(torch.equal(p, plan) for p in batch["floor_plan"])  # the only train scene
+    (trained,) = {"Beach_0", "Beach_1"} - set(held)
+    plan = torch.from_numpy(prepare_image(ds.map(trained), 32, square="pad"))
+    assert all(torch.equal(p, plan) for p in batch["floor_plan"])  # the only scene left to train on
     val = next(iter(dm.val_dataloader()))
     assert val["floor_plan"].shape == (4, 3, 32, 32) and torch.isfinite(val["goal"]).all()
     steps = torch.linalg.norm(val["waypoints"].diff(dim=1), dim=-1)
     assert torch.allclose(steps, torch.full_like(steps, 0.045), atol=1e-5)  # 0.045 m apart, as recorded
+    named = FloNaDataModule(str(released_pair[1]), horizon=8, image_size=32, num_workers=0, val_scenes=["Beach_1"])
+    assert [s.name for s in named.dataset.scenes("train")] == ["Beach_0"]
+    assert [s.name for s in named.dataset.scenes("val")] == ["Beach_1"]
+
+
+@pytest.mark.parametrize("overrides, match", [
+    ({"val_split": "test"}, "never read the test scenes"),
+    ({"train_split": "test"}, "never read the test scenes"),
+    ({"val_split": "train"}, "both 'train'"),
+    ({"val_scenes": ["Adrian_0"]}, "must name distinct train scenes"),
+    ({"val_scenes": ["Beach_0", "Beach_1"]}, "leaving some to train on"),
+    ({"val_scenes": 2}, "hold out at least 1 and leave at least 1"),
+    ({"val_scenes": "some"}, "'auto', a number of scenes or a list"),
+])
+def test_validation_never_reads_the_test_scenes(released_pair, overrides, match):
+    with pytest.raises(ValueError, match=match):
+        FloNaDataModule(str(released_pair[1]), horizon=8, image_size=32, num_workers=0, check=False, **overrides)
+
+
+def test_a_world_with_a_val_split_validates_on_it(micro_world):
+    dm = FloNaDataModule(str(micro_world), horizon=8, image_size=32, num_workers=0, val_samples=4)
+    assert dm.dataset.holdout == () and {s for s, *_ in FixedSegments(dm.dataset, dm.cfg, "val", 4, 0).items} == \
+        {s.name for s in dm.dataset.scenes("val")}
+    with pytest.raises(ValueError, match="has a val split of its own"):
+        FloNaDataModule(str(micro_world), horizon=8, image_size=32, num_workers=0, val_scenes=1)

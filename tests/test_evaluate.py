@@ -2,6 +2,7 @@
 callback, the report."""
 
 import json
+from types import SimpleNamespace
 
 import lightning as L
 import numpy as np
@@ -11,6 +12,7 @@ from hydra.utils import instantiate
 
 from flona.callbacks import RolloutEvaluation
 from flona.config import compose
+from flona.data.reader import FloNaDataset
 from flona.evaluate import evaluate
 from flona.evaluation.results import recompute_metrics
 from flona.localization import F3LocLocalizer
@@ -58,10 +60,14 @@ def random_checkpoints(micro_world, tmp_path_factory):
 
 def _check_outputs(run_dir, metrics, n):
     assert metrics["episodes"] == n and set(metrics["sr"]) == {"0.25", "0.3", "0.35"}
-    assert set(metrics["sr"]["0.3"]) == {"1", "10", "30", "50", "inf"}
+    assert set(metrics["sr"]["0.3"]) == {"0", "1", "10", "30", "50", "inf"}
+    assert metrics["metrics_config"]["spl_length"] == "geodesic" and metrics["metrics_config"]["collision_rule"] == "paper"
+    assert set(metrics["sr_ci_scene"]["0.3"]) == set(metrics["sr"]["0.3"]) and "mean_collisions_ci" in metrics
     records = [json.loads(line) for line in (run_dir / "episodes.jsonl").read_text().splitlines()]
-    assert len(records) == n and {"scene", "traj", "goal", "shortest_path_length", "path_length", "collisions",
-                                  "final_distance", "end_reason"} <= set(records[0])
+    assert len(records) == n and {"scene", "traj", "goal", "shortest_path_length", "expert_path_length",
+                                  "path_length", "collisions", "final_distance", "end_reason"} <= set(records[0])
+    for r in records:  # SPL's l, the geodesic, is no longer than the expert's path (up to the grids' rounding)
+        assert 0 < r["shortest_path_length"] <= r["expert_path_length"] + 0.05
     for r in records:
         states = np.loadtxt(run_dir / "trajectories" / f"{r['scene']}_traj_{r['traj']}.txt", ndmin=2)
         assert states.shape[1] == 5 and set(np.unique(states[:, 4])) <= {0.0, 1.0}
@@ -133,12 +139,16 @@ def test_evaluation_is_reproducible(experiment, pose, micro_world, random_checkp
 
 
 def test_rollout_callback_repeats_its_episodes_exactly(micro_world, tmp_path):
-    callback = RolloutEvaluation(str(micro_world), str(tmp_path), max_episodes=2, num_samples=2,
+    callback = RolloutEvaluation(str(tmp_path), max_episodes=2, num_samples=2,
                                  protocol={"max_replans": 3}, pose={"name": "noisy", "noise_std": 0.2}, plots=0)
     policy = random_policy("loc_gt", micro_world)
-    _, first = callback._rollouts(policy, 0)
-    _, second = callback._rollouts(policy, 1)  # the same weights at another epoch
+    ds = FloNaDataset(micro_world)
+    trainer = SimpleNamespace(datamodule=SimpleNamespace(dataset=ds))
+    _, first = callback._rollouts(trainer, policy, 0)
+    _, second = callback._rollouts(trainer, policy, 1)  # the same weights at another epoch
     assert repeated_outputs(first)[0] == repeated_outputs(second)[0]
+    scenes = {json.loads(line)["scene"] for line in (first / "episodes.jsonl").read_text().splitlines()}
+    assert scenes == {s.name for s in ds.scenes("val")}  # never the test scenes
 
 
 def test_missing_checkpoint_is_named(micro_world, tmp_path):

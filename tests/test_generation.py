@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import world_cfg
+from flona.config import compose
 from flona.data.generation import generate_world, plan_world
 from flona.data.reader import FloNaDataset
 from flona.data.validate import validate_dataset
@@ -29,8 +30,11 @@ def _assert_identical(a: Path, b: Path):
 
 def test_world_layout_and_contents(micro_world):
     ds = FloNaDataset(micro_world)
-    assert ds.scenes_dir == "scenes_2"
-    assert [s.split for s in ds.scenes()] == ["train", "test"]  # one of two scenes held out
+    assert ds.scenes_dir == "scenes_3"
+    assert [s.split for s in ds.scenes()] == ["train", "val", "test"]  # one of two scenes held out, a val scene
+    val = ds.scenes("val")[0]
+    assert val.name == "Medium002_0" and ds.recovery_episodes(val.name)  # drawn as the train scenes are
+    assert len(ds.test_episodes(val.name)) == 6  # and with evaluation pairs (rollouts during training)
     test = ds.scenes("test")[0]
     pairs = ds.test_episodes(test.name)
     # tiny: 6 pairs per test scene; the micro world renders 3 episodes there, the other 3 are pairs only
@@ -45,6 +49,8 @@ def test_world_layout_and_contents(micro_world):
             path = np.asarray(pair["expert_path"])
             assert np.allclose(path[0], pair["start"]) and np.linalg.norm(path[-1] - pair["goal"]) <= 6 * 0.045
         assert pair["shortest_path_length"] >= np.linalg.norm(np.subtract(pair["goal"], pair["start"])) - 1e-6
+        # the geodesic: no longer than the expert's path, which keeps clearance (up to the grids' rounding)
+        assert pair["shortest_path_length"] <= pair["expert_path_length"] + 0.05
     assert set(ds.floor_shapes) == {s.name for s in ds.scenes()}
     for s in ds.scenes():
         assert ds.floor_shapes[s.name] == ds.map(s.name).shape[1]
@@ -59,7 +65,7 @@ def _layout(root: Path) -> set[str]:
     for path in root.rglob("*"):
         if not path.is_file():
             continue
-        rel = re.sub(r"^scenes_\d+/(train|test)/", "scenes_<N>/<split>/", path.relative_to(root).as_posix())
+        rel = re.sub(r"^scenes_\d+/(train|val|test)/", "scenes_<N>/<split>/", path.relative_to(root).as_posix())
         rel = re.sub(r"^(scenes_<N>/<split>/)[A-Za-z0-9]+_\d+/", r"\1<Scene>_<floor>/", rel)
         rel = re.sub(r"/\d{5}\.png$", "/<i>.png", re.sub(r"traj_\d+", "traj_<k>", rel))
         maps = re.fullmatch(r"trav_maps/[A-Za-z0-9]+(?:_(\d+))?/(.+)", rel)
@@ -126,7 +132,7 @@ def test_two_workers_give_the_same_world(micro_world, tmp_path):
 
 def test_resume_after_interrupted_run(micro_world, tmp_path, monkeypatch):
     root = tmp_path / "resumed"
-    first, second = plan_world(world_cfg(), 0)
+    first, second, _ = plan_world(world_cfg(), 0)
     calls = {"n": 0}
     original = SceneWriter.write_episode
 
@@ -140,12 +146,25 @@ def test_resume_after_interrupted_run(micro_world, tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         generate_world(root, world_cfg(), seed=0, show_progress=False)
     monkeypatch.setattr(SceneWriter, "write_episode", original)
-    done = root / "scenes_2" / first.split / first.name
-    assert done.is_dir() and not (root / "scenes_2" / second.split / second.name).exists()
+    done = root / "scenes_3" / first.split / first.name
+    assert done.is_dir() and not (root / "scenes_3" / second.split / second.name).exists()
     stamp = (done / "traj_0" / "traj_0.npy").stat().st_mtime_ns
     generate_world(root, world_cfg(), seed=0, show_progress=False)
     assert (done / "traj_0" / "traj_0.npy").stat().st_mtime_ns == stamp  # complete scenes are kept
     _assert_identical(micro_world, root)
+
+
+def test_val_scenes_come_after_and_leave_the_others_as_they_were():
+    without = plan_world(world_cfg(["world.val_scenes=0"]), 0)
+    small = compose("generate", ["world=small"]).world
+    tasks = plan_world(small, 0)
+    assert [t.split for t in tasks].count("val") == 3 and [t.split for t in tasks[-3:]] == ["val"] * 3
+    assert [t.size_class for t in tasks[-3:]] == ["small", "medium", "large"]  # the train shares of sizes
+    with_val = plan_world(world_cfg(), 0)
+    assert with_val[:len(without)] == without  # train and test scenes: same names, seeds and splits
+    assert plan_world(compose("generate", ["world=small", "world.val_scenes=0"]).world, 0) == tasks[:-3]
+    with pytest.raises(ValueError, match="world.val_scenes"):
+        plan_world(world_cfg(["world.val_scenes=-1"]), 0)
 
 
 def test_refuses_to_mix_worlds(micro_world, tmp_path):

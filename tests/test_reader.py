@@ -24,7 +24,7 @@ def released(released_pair, tmp_path):
 def test_reads_the_released_layout(released_pair):
     ds = FloNaDataset(released_pair[1])
     assert ds.scenes_dir == "scenes_117"
-    assert [s.name for s in ds.scenes("train")] == ["Beach_0"]
+    assert [s.name for s in ds.scenes("train")] == ["Beach_0", "Beach_1"]
     assert [s.name for s in ds.scenes("test")] == ["Adrian_0", "Adrian_1"]
     assert ds.trajectory_ids("Adrian_1") == [0, 2, 10]
     traj = ds.trajectory("Adrian_1", 10)
@@ -43,7 +43,7 @@ def test_reads_the_released_layout(released_pair):
         assert ds.floor_shape(name) == side
         frame = ds.map_frame(name)
         assert (frame.height, frame.width, frame.resolution) == (side, side, 0.01)
-    assert ds.floor_shapes == {"Adrian_0": 300, "Adrian_1": 300, "Beach_0": 240}
+    assert ds.floor_shapes == {"Adrian_0": 300, "Adrian_1": 300, "Beach_0": 240, "Beach_1": 240}
     assert ds.scene_meta("Adrian_0") is None and ds.test_episodes("Adrian_1") is None
 
 

@@ -206,7 +206,7 @@ def test_evaluate_writes_results_resumes_and_recomputes(empty_scene, furnished_s
                                 method="loc_astar_gt", plots=0)
     assert metrics["episodes"] == 4 and agent.episodes == 1 and len(completed_episodes(tmp_path)) == 4
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(on_disk["sr"]) == {"0.25", "0.3", "0.35"} and set(on_disk["sr"]["0.3"]) == {"1", "10", "30", "50", "inf"}
+    assert set(on_disk["sr"]) == {"0.25", "0.3", "0.35"} and set(on_disk["sr"]["0.3"]) == {"0", "1", "10", "30", "50", "inf"}
     rows = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
     reached = sum(r["end_reason"] == "reached" for r in rows)
     assert reached >= 2 and on_disk["sr"]["0.25"]["inf"] == pytest.approx(100 * reached / 4)

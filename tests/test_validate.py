@@ -24,10 +24,12 @@ def test_validator_names_the_file_and_the_fault(world, corrupt, quick, capsys):
 
 def test_splits_limit_the_check_and_an_empty_split_is_a_problem(world):
     C.missing_frame(world)  # in a train scene
-    assert validate_dataset(world.root, splits=["test"]) == []
+    assert validate_dataset(world.root, splits=["val"]) == []
     filename, message = C.empty_split(world)
-    problems = validate_dataset(world.root, splits=["test"])
-    assert [(p.path.name, p.message) for p in problems] == [(filename, message)]
+    problems = validate_dataset(world.root, splits=["val"])
+    val_scene = world.ds.scenes("val")[0].name
+    assert [(p.path.name, p.message) for p in problems] == [(filename, message),
+                                                           (val_scene, "no trajectories (traj_<k>/)")]
     assert validate_dataset(world.root, splits=["train"], frames=False) == []
 
 

@@ -1,4 +1,4 @@
-# FloNaDataModule: random episode segments with resampled goals (train scenes), a fixed seeded set (test scenes).
+# FloNaDataModule: random episode segments with resampled goals (train scenes), a fixed seeded set (val scenes).
 _target_: flona.data.datamodule.FloNaDataModule
 root: ${paths.data_dir}/${world.name}   # with no dataset here, train/evaluate generate ${world} first
 context_size: 3            # past frames besides the current one
@@ -18,6 +18,10 @@ num_workers: 2
 segments_per_episode: 8    # samples drawn from every training episode per epoch
 val_samples: 256
 train_split: train
-val_split: test
+val_split: val             # never test: checkpoints, early stopping, calibration and rollouts during training
+#                            read validation scenes of their own (flona.data.splits)
+val_scenes: auto           # data without a val split (the released data): train scenes held out for validation,
+#                            a list of names or a count; auto: the val split, else a tenth of train (>= 1)
+val_scenes_seed: 0         # draws a counted holdout (fixed apart from seed, so seed sweeps validate alike)
 seed: ${seed}
 check: true                # pre-flight check of the splits before the run (cached; false skips it)

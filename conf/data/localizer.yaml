@@ -9,7 +9,11 @@ fov: ${oc.select:world.camera.fov,45.0}  # degrees; only for scenes without scen
 d_min: ${oc.select:model.d_min,0.1}     # labels clipped to the depth bins' range
 d_max: ${oc.select:model.d_max,15.0}
 train_split: train
-val_split: test
+val_split: val             # never test: checkpoints, early stopping, calibration and rollouts during training
+#                            read validation scenes of their own (flona.data.splits)
+val_scenes: auto           # data without a val split (the released data): train scenes held out for validation,
+#                            a list of names or a count; auto: the val split, else a tenth of train (>= 1)
+val_scenes_seed: 0         # draws a counted holdout (fixed apart from seed, so seed sweeps validate alike)
 frame_stride: 1            # every n-th frame of each trajectory
 max_train_frames: null     # a seeded subset (null = all)
 frames_per_epoch: null     # a new seeded draw of this many training frames every epoch (null = all)

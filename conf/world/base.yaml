@@ -2,6 +2,7 @@
 name: base
 scenes: {small: 1, medium: 1, large: 1}   # scenes per size class (< 20, 20-80, > 80 m^2)
 test_fraction: 0.25                       # share of the scenes held out as test scenes (spread over sizes)
+val_scenes: 3                             # validation scenes beyond `scenes`, drawn as the train scenes (val/)
 episodes_per_scene: {small: 150, medium: 180, large: 200}
 test_pairs_per_scene: 10                  # fixed start/goal pairs per test scene for evaluation
 layout:

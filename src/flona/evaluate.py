@@ -73,6 +73,7 @@ def evaluate(cfg: DictConfig) -> dict:
 
         return evaluate_localizer_from_config(cfg, run_dir)
     from flona.evaluation.benchmark import load_benchmark
+    from flona.evaluation.metrics import MetricsConfig
     from flona.evaluation.pose_sources import make_pose_source
     from flona.evaluation.protocol import RolloutProtocol
     from flona.evaluation.results import markdown_table, scalars
@@ -81,6 +82,7 @@ def evaluate(cfg: DictConfig) -> dict:
     ev = cfg.evaluation
     _check_resumable(run_dir, cfg)
     protocol = to_dataclass(RolloutProtocol, cfg.rollout, "rollout")
+    scoring = to_dataclass(MetricsConfig, cfg.metrics, "metrics")
     bench = load_benchmark(ds, ev.split, ev.max_episodes)
     agent = make_agent(cfg)
     with config_errors("pose"):
@@ -88,7 +90,7 @@ def evaluate(cfg: DictConfig) -> dict:
     print(f"evaluating {cfg.experiment} on {len(bench.episodes)} episodes of {len(bench.scenes)} {ev.split} scenes")
     metrics = evaluate_episodes(agent, pose_source, bench.episodes, bench.scenes, protocol, run_dir, bench.camera,
                                 method=cfg.experiment, batch_size=int(ev.batch_size), workers=int(ev.workers),
-                                seed=int(cfg.seed), resume=bool(ev.resume), plots=int(ev.plots),
+                                seed=int(cfg.seed), metrics=scoring, resume=bool(ev.resume), plots=int(ev.plots),
                                 progress=bool(ev.progress))
     table = markdown_table(metrics)  # also in run_dir/metrics.md
     loggers = build_loggers(cfg)

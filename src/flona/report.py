@@ -1,20 +1,26 @@
-"""``python -m flona.report DIR [DIR ...]``: gather evaluation runs (or a whole multirun) into one table.
+"""``python -m flona.report DIR [DIR ...]``: gather evaluation runs (or a whole multirun) into one table;
+``python -m flona.report compare RUN_A RUN_B``: compare two runs of the same episodes pair by pair.
 
 Every ``metrics.json`` under the given folders becomes a row: the method, the overrides that set its run
 apart (from Hydra's ``.hydra/overrides.yaml``, e.g. ``pose.noise_std=0.3`` of a pose-noise sweep), the
 number of episodes, SR and SPL at one (tau_d, tau_c) cell (the paper's headline: 0.3 m, 50 collisions)
-and the mean collisions of successful episodes there. ``--out FILE`` also writes the Markdown table.
+with their intervals (Wilson / normal, and by a bootstrap over the scenes) and the mean collisions of
+successful episodes there. ``compare`` prints, for every (tau_d, tau_c) cell, the pairs won by each, McNemar's
+exact p and paired bootstrap intervals of the SR, SPL and collision differences
+(``flona.evaluation.comparison``). ``--out FILE`` also writes the Markdown.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import yaml
 
 from flona.errors import ConfigError, DatasetError, entry_point
+from flona.evaluation.results import interval
 from flona.io import atomic_write_text
 
 COMMON = ("+experiment=", "ckpt_path=", "data.root=", "hydra.", "evaluation.progress", "pose.checkpoint=")
@@ -42,8 +48,8 @@ def gather(dirs: list[Path], tau_d: str = "0.3", tau_c: str = "50") -> list[dict
                          "grid": {c: (m["sr"][tau_d][c], m["spl"][tau_d][c]) for c in m["sr"][tau_d]},
                          "episodes": m["episodes"], "sr": m["sr"][tau_d][tau_c], "spl": m["spl"][tau_d][tau_c],
                          "collisions": m["mean_collisions"].get(tau_c),
-                         "sr_ci": m.get("sr_ci", {}).get(tau_d, {}).get(tau_c),
-                         "spl_ci": m.get("spl_ci", {}).get(tau_d, {}).get(tau_c)})
+                         **{k: m.get(k, {}).get(tau_d, {}).get(tau_c)
+                            for k in ("sr_ci", "spl_ci", "sr_ci_scene", "spl_ci_scene")}})
     return rows
 
 
@@ -52,14 +58,15 @@ def _with_interval(value: float, ci: list[float] | None) -> str:
 
 
 def table(rows: list[dict], tau_d: str, tau_c: str) -> str:
-    lines = [f"| method | settings | episodes | SR % [95 % CI] | SPL % [95 % CI] | collisions |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| method | settings | episodes | SR % [95 % CI] | by scene | SPL % [95 % CI] | by scene | collisions |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         coll = "-" if r["collisions"] is None else f"{r['collisions']:.2f}"
         lines.append(f"| {r['method']} | {r['settings'] or '-'} | {r['episodes']} | "
-                     f"{_with_interval(r['sr'], r['sr_ci'])} | {_with_interval(r['spl'], r['spl_ci'])} | {coll} |")
-    return f"SR and SPL at tau_d = {tau_d} m, tau_c = {tau_c}; collisions: mean of successful episodes\n\n" + \
-        "\n".join(lines) + "\n"
+                     f"{_with_interval(r['sr'], r['sr_ci'])} | {interval(r['sr_ci_scene'])} | "
+                     f"{_with_interval(r['spl'], r['spl_ci'])} | {interval(r['spl_ci_scene'])} | {coll} |")
+    return (f"SR and SPL at tau_d = {tau_d} m, tau_c = {tau_c} (95 % intervals: Wilson / normal, and by a bootstrap "
+            "over the scenes); collisions: mean of successful episodes\n\n" + "\n".join(lines) + "\n")
 
 
 def grid_table(rows: list[dict], tau_d: str) -> str:
@@ -73,8 +80,44 @@ def grid_table(rows: list[dict], tau_d: str) -> str:
     return f"SR / SPL (%) at tau_d = {tau_d} m for each collision budget tau_c\n\n" + "\n".join(lines) + "\n"
 
 
+def compare_main(argv: list[str]) -> int:
+    from flona.evaluation.comparison import cell, compare_runs, comparison_table, headline
+
+    parser = argparse.ArgumentParser(prog="python -m flona.report compare",
+                                     description="compare two evaluation runs of the same episodes, pair by pair")
+    parser.add_argument("run_a", type=Path, help="evaluation run dir of method A")
+    parser.add_argument("run_b", type=Path, help="evaluation run dir of method B (the reference)")
+    parser.add_argument("--tau-d", default="0.3", help="the headline cell's goal radius")
+    parser.add_argument("--tau-c", default="50", help="the headline cell's collision budget")
+    parser.add_argument("--out", type=Path, default=None, help="also write the Markdown here")
+    args = parser.parse_args(argv)
+    for d in (args.run_a, args.run_b):
+        if not d.is_dir():
+            raise ConfigError(f"not a directory: {d} (give two evaluation run dirs)")
+    cells = compare_runs(args.run_a, args.run_b)
+    a, b = (_name(d) for d in (args.run_a, args.run_b))
+    text = (headline(cell(cells, args.tau_d, args.tau_c), a, b) + "\n\n"
+            + f"A = {a} ({args.run_a}), B = {b} ({args.run_b}); differences A - B, 95 % paired bootstrap over the "
+            "scenes\n\n" + comparison_table(cells, "A", "B"))
+    if args.out:
+        atomic_write_text(args.out, text)
+    print(text)
+    return 0
+
+
+def _name(run_dir: Path) -> str:
+    """The method recorded in a run's metrics.json, else the run dir's name."""
+    try:
+        return json.loads((run_dir / "metrics.json").read_text())["method"] or run_dir.name
+    except (OSError, ValueError, KeyError):
+        return run_dir.name
+
+
 @entry_point
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["compare"]:
+        return compare_main(argv[1:])
     parser = argparse.ArgumentParser(prog="python -m flona.report", description=__doc__.splitlines()[0])
     parser.add_argument("dirs", nargs="+", type=Path, help="evaluation run dirs or multirun dirs")
     parser.add_argument("--tau-d", default="0.3")

@@ -45,6 +45,9 @@ def ensure_world(cfg: DictConfig) -> FloNaDataset:
     from flona.data.generation import generate_world
 
     root = Path(cfg.data.root)
+    if root.exists() and not root.is_dir():
+        raise DatasetError(f"data.root={root} is a file, not a folder: it names the dataset folder (scenes_<N>/, "
+                           "trav_maps/), or a folder to generate the default world in")
     try:
         return FloNaDataset(root)
     except DatasetError:  # generate_world refuses a folder that holds something other than a world

@@ -16,6 +16,7 @@ from flona.data.inputs import InputConfig
 from flona.data.preflight import preflight
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.data.segments import SegmentConfig, SegmentSampler
+from flona.data.splits import AUTO, check_training_splits, validation_holdout
 
 
 def _rank_and_world() -> tuple[int, int]:
@@ -29,14 +30,14 @@ class SegmentStream(IterableDataset):
     workers, and draws ``segments_per_episode`` random segments of every expert episode it owns; off-path
     episodes share ``recovery_share`` of the epoch's samples between them."""
 
-    def __init__(self, root: str | Path, cfg: SegmentConfig, split: str, segments_per_episode: int, seed: int):
-        self.root, self.cfg, self.split = Path(root), cfg, split
+    def __init__(self, dataset: FloNaDataset, cfg: SegmentConfig, split: str, segments_per_episode: int, seed: int):
+        self.root, self.cfg, self.split = dataset.root, cfg, split
         self.segments_per_episode, self.seed = segments_per_episode, seed
         self.epoch = 0
-        self.sampler = SegmentSampler(FloNaDataset(root), cfg)  # its trajectory cache travels to the workers
+        self.sampler = SegmentSampler(dataset, cfg)  # its trajectory cache travels to the workers
         self.episode_keys = self.sampler.episodes(split)
         if not self.episode_keys:
-            raise DatasetError(f"no {split} episodes longer than {cfg.min_offset} frames in {root}")
+            raise DatasetError(f"no {split} episodes longer than {cfg.min_offset} frames in {self.root}")
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -77,12 +78,12 @@ class SegmentStream(IterableDataset):
 class FixedSegments(Dataset):
     """A fixed, seeded set of samples (validation on held-out scenes)."""
 
-    def __init__(self, root: str | Path, cfg: SegmentConfig, split: str, num_samples: int, seed: int):
+    def __init__(self, dataset: FloNaDataset, cfg: SegmentConfig, split: str, num_samples: int, seed: int):
         cfg = dataclasses.replace(cfg, recovery_episodes=False, pose_noise_std=0.0)  # validation: expert, true pose
-        self.sampler = SegmentSampler(FloNaDataset(root), cfg)
+        self.sampler = SegmentSampler(dataset, cfg)
         episodes = self.sampler.episodes(split)
         if not episodes:
-            raise DatasetError(f"no {split} episodes longer than {cfg.min_offset} frames in {root}")
+            raise DatasetError(f"no {split} episodes longer than {cfg.min_offset} frames in {dataset.root}")
         rng = np.random.default_rng(seed)
         self.items = []
         for _ in range(num_samples):
@@ -97,7 +98,8 @@ class FixedSegments(Dataset):
 
 
 class FloNaDataModule(L.LightningDataModule):
-    """Training segments of ``train_split``, a fixed validation set of ``val_split``; with ``check``, both
+    """Training segments of ``train_split``, a fixed validation set of ``val_split`` (never ``test``; on data
+    without a val split, ``val_scenes`` train scenes held out, ``flona.data.splits``); with ``check``, both
     splits pass the pre-flight check (``flona.data.preflight``) when the module is built."""
 
     def __init__(self, root: str, context_size: int = 3, horizon: int = 32, image_size: int = 96,
@@ -106,8 +108,10 @@ class FloNaDataModule(L.LightningDataModule):
                  recovery_start_prob: float = 0.5, pose_noise_std: float = 0.0,
                  inputs: dict | None = None, batch_size: int = 32, num_workers: int = 2,
                  segments_per_episode: int = 8, val_samples: int = 256, train_split: str = "train",
-                 val_split: str = "test", seed: int = 0, pin_memory: bool = False, check: bool = True):
+                 val_split: str = "val", val_scenes: str | int | list[str] = AUTO, val_scenes_seed: int = 0,
+                 seed: int = 0, pin_memory: bool = False, check: bool = True):
         super().__init__()
+        check_training_splits(train_split, val_split)
         for name, value, least in (("batch_size", batch_size, 1), ("num_workers", num_workers, 0),
                                    ("segments_per_episode", segments_per_episode, 1), ("val_samples", val_samples, 1)):
             if not isinstance(value, int) or isinstance(value, bool) or value < least:
@@ -121,13 +125,15 @@ class FloNaDataModule(L.LightningDataModule):
         self.train_split, self.val_split, self.seed = train_split, val_split, seed
         self.train_set: SegmentStream | None = None
         self.val_set: FixedSegments | None = None
+        self.dataset = FloNaDataset(self.root, holdout=validation_holdout(self.root, val_scenes, val_scenes_seed))
         if check:
-            preflight(self.root, (train_split, val_split))
+            preflight(self.root, self.dataset.folders((train_split, val_split)))
 
     def setup(self, stage: str | None = None) -> None:
         if self.train_set is None:
-            self.train_set = SegmentStream(self.root, self.cfg, self.train_split, self.segments_per_episode, self.seed)
-            self.val_set = FixedSegments(self.root, self.cfg, self.val_split, self.val_samples, self.seed + 1)
+            self.train_set = SegmentStream(self.dataset, self.cfg, self.train_split, self.segments_per_episode,
+                                           self.seed)
+            self.val_set = FixedSegments(self.dataset, self.cfg, self.val_split, self.val_samples, self.seed + 1)
 
     def training_labels(self, num_samples: int = 4096) -> dict[str, torch.Tensor]:
         """Samples drawn as training draws them, without images (to fit the action normaliser): the labels

@@ -9,7 +9,7 @@ import numpy as np
 
 from flona.map_frame import MapFrame
 from flona.planning.grid import PlanningGrid, free_space, largest_component
-from flona.planning.paths import path_length, plan_path, resample
+from flona.planning.paths import geodesic_length, path_length, plan_path, resample
 from flona.planning.route import RouteGrid
 
 
@@ -109,6 +109,11 @@ class ExpertPlanner:
         self.routes = (RouteGrid(np.where(self.grid.fine, trav_map, 0).astype(np.uint8), frame, 0.0,
                                  cfg.planning_cell, cfg.clearance, cfg.clearance_weight)
                        if cfg.clearance > 0 else None)
+
+    def geodesic_length(self, start: np.ndarray, goal: np.ndarray) -> float:
+        """Metres of the shortest path on the traversability map dilated by the robot radius (SPL's l),
+        whatever ``clearance`` the expert keeps."""
+        return geodesic_length(self.grid, start, goal)
 
     def path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
         if self.routes is None:

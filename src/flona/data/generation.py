@@ -44,6 +44,7 @@ class WorldSpec:
     name: str
     scenes: dict  # size class -> number of scenes
     test_fraction: float
+    val_scenes: int  # validation scenes drawn like the train scenes, beyond ``scenes``
     episodes_per_scene: dict  # size class -> episodes per scene
     test_pairs_per_scene: int
     layout: LayoutConfig
@@ -69,6 +70,8 @@ class WorldSpec:
                 raise ConfigError(f"world.{key}: unknown size class(es) {bad}; expected {list(SIZE_CLASSES)}")
         if not 0.0 <= values["test_fraction"] < 1.0:
             raise ConfigError(f"world.test_fraction must lie in [0, 1), got {values['test_fraction']}")
+        if not isinstance(values["val_scenes"], int) or values["val_scenes"] < 0:
+            raise ConfigError(f"world.val_scenes must be an integer >= 0, got {values['val_scenes']!r}")
         return cls(**values)
 
 
@@ -82,18 +85,27 @@ class SceneTask:
     episodes: int
 
 
+def _spread(n: int, k: int) -> list[int]:
+    """``k`` indices spread evenly over ``range(n)``."""
+    return [int((j + 0.5) * n / k) for j in range(k)]
+
+
 def plan_world(world: DictConfig | WorldSpec, seed: int) -> list[SceneTask]:
-    """Every scene of the world, with test scenes spread evenly over the size classes."""
+    """Every scene of the world: train and test scenes (test spread evenly over the size classes), then
+    ``val_scenes`` validation scenes with the size classes in the same shares, numbered after them. A scene's
+    seed depends on its number alone, so the train and test scenes do not change with ``val_scenes``."""
     spec = world if isinstance(world, WorldSpec) else WorldSpec.from_config(world)
     sizes = [c for c in SIZE_CLASSES for _ in range(int(spec.scenes.get(c, 0)))]
     n = len(sizes)
     if n == 0:
         raise ConfigError("world.scenes asks for no scenes at all")
     n_test = min(n - 1, max(1, round(n * spec.test_fraction))) if spec.test_fraction > 0 and n > 1 else 0
-    test = {int((j + 0.5) * n / n_test) for j in range(n_test)}
-    seeds = np.random.SeedSequence(seed).generate_state(n)
-    return [SceneTask(i, f"{c.capitalize()}{i:03d}_0", c, "test" if i in test else "train", int(seeds[i]),
-                      int(spec.episodes_per_scene.get(c, 0))) for i, c in enumerate(sizes)]
+    test = set(_spread(n, n_test))
+    splits = ["test" if i in test else "train" for i in range(n)]
+    val_sizes = [sizes[i] for i in _spread(n, spec.val_scenes)]
+    seeds = np.random.SeedSequence(seed).generate_state(n + len(val_sizes))  # a prefix does not depend on the count
+    return [SceneTask(i, f"{c.capitalize()}{i:03d}_0", c, split, int(seeds[i]), int(spec.episodes_per_scene.get(c, 0)))
+            for i, (c, split) in enumerate(zip(sizes + val_sizes, splits + ["val"] * len(val_sizes)))]
 
 
 def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, report=None) -> dict:
@@ -111,7 +123,7 @@ def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, r
     writer.write_maps(plan, trav)
     pairs, recovery, images = [], [], 0
     experts = [sample_episode(rng, planner) for _ in range(task.episodes)]
-    if task.split == "train":
+    if task.split in ("train", "val"):  # validation scenes are drawn like the train scenes
         for expert in experts:
             for _ in range(spec.episodes.recovery_per_episode):
                 if (drawn := sample_recovery(recovery_rng, planner, expert)) is not None:
@@ -132,13 +144,14 @@ def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, r
             n = writer.write_episode(k, traj, frames)
             images += n
             if k < len(experts):
-                pairs.append(_pair(k, episode))
+                pairs.append(_pair(k, episode, planner))
             if report:
                 report(1, n)
-    if task.split == "test":  # more evaluation pairs than rendered episodes: start, goal and expert path only
+    evaluated = task.split in ("val", "test")  # rollouts during training run on the val scenes' pairs
+    if evaluated:  # more evaluation pairs than rendered episodes: start, goal and expert path only
         while len(pairs) < spec.test_pairs_per_scene:
             episode = sample_episode(rng, planner)
-            pairs.append(_pair(len(pairs), episode, with_path=True))
+            pairs.append(_pair(len(pairs), episode, planner, with_path=True))
     writer.write_json(L.SCENE_META_FILE, {
         "name": task.name, "split": task.split, "size_class": task.size_class, "seed": task.seed,
         "area_m2": scene.area, "resolution": frame.resolution, "map_shape": [frame.height, frame.width],
@@ -146,16 +159,20 @@ def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, r
         "recovery_trajs": {str(len(experts) + i): {"goal": expert.goal.tolist(), "frames_to_goal": whole}
                            for i, ((_, whole), expert) in enumerate(recovery)},
         "obstacle_band": list(spec.maps.obstacle_band), "scene": scene.to_dict()})
-    if task.split == "test":
+    if evaluated:
         writer.write_json(L.TEST_EPISODES_FILE, pairs[:spec.test_pairs_per_scene])
     writer.commit()
     return {"name": task.name, "side": frame.width, "images": images}
 
 
-def _pair(k: int, episode, with_path: bool = False) -> dict:
-    """A fixed evaluation pair; pairs without a rendered episode carry their expert path (every 6th frame)."""
+def _pair(k: int, episode, planner: ExpertPlanner, with_path: bool = False) -> dict:
+    """A fixed evaluation pair: ``shortest_path_length`` is the geodesic (SPL's l), ``expert_path_length`` the
+    expert's path, longer where it keeps clearance; pairs without a rendered episode carry their expert path
+    (every 6th frame)."""
     pair = {"traj": k, "start": episode.positions[0].tolist(), "start_yaw": float(episode.yaws[0]),
-            "goal": episode.positions[-1].tolist(), "shortest_path_length": episode.length}
+            "goal": episode.positions[-1].tolist(),
+            "shortest_path_length": planner.geodesic_length(episode.start, episode.goal),
+            "expert_path_length": episode.length}
     if with_path:
         pair["expert_path"] = np.round(episode.positions[::6], 4).tolist()
     return pair

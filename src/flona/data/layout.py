@@ -1,12 +1,12 @@
 """Where everything lives in a FloNa dataset root (DESIGN 1.3); the one place that knows the names.
 
-    <root>/<scenes_dir>/{train,test}/<Scene>_<floor>/floorplan.png
-    <root>/<scenes_dir>/{train,test}/<Scene>_<floor>/traj_<k>/traj_<k>.npy and 00000.png ...
+    <root>/<scenes_dir>/{train,val,test}/<Scene>_<floor>/floorplan.png
+    <root>/<scenes_dir>/{train,val,test}/<Scene>_<floor>/traj_<k>/traj_<k>.npy and 00000.png ...
     <root>/trav_maps/floor_shapes.npy                                  {<Scene>_<floor>: map side in px}
     <root>/trav_maps/<Scene>/map.png and floor_trav_test_0_modified.png                       (floor 0)
     <root>/trav_maps/<Scene>_<floor>/map.png and floor_trav_test_<floor>_modified.png         (floor >= 1)
 
-That is the naming of the released data: the map folder of floor 0 carries no floor suffix. Readers also
+That is the naming of the released data (which has only ``train`` and ``test``; generated worlds add ``val``): the map folder of floor 0 carries no floor suffix. Readers also
 accept ``floor_trav_test_<floor>_modified_8bit.png`` (the name the authors' scripts ask for) and, for floor 0,
 a ``<Scene>_0`` folder (worlds written in format 1, before flona followed the released naming).
 Generated worlds add ``scene.json`` and ``test_episodes.json`` per scene and ``world.json`` at the root.
@@ -17,7 +17,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-SPLITS = ("train", "test")
+SPLITS = ("train", "val", "test")  # folders; the released data has no val/ (flona.data.splits)
 TRAV_MAPS_DIR = "trav_maps"
 FLOOR_SHAPES_FILE = "floor_shapes.npy"
 MAP_FILE = "map.png"

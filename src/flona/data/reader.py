@@ -19,7 +19,7 @@ from flona.map_frame import DEFAULT_RESOLUTION, MapFrame
 @dataclass(frozen=True)
 class SceneEntry:
     name: str  # <Scene>_<floor>
-    split: str  # train | test
+    split: str  # train | val | test (a scene held out of train/ for validation is "val")
     dir: Path
 
 
@@ -48,18 +48,31 @@ def read_trajectory(path: Path) -> np.ndarray:
 
 
 class FloNaDataset:
-    """Index of a dataset root; reads maps, trajectories and frames on demand."""
+    """Index of a dataset root; reads maps, trajectories and frames on demand.
 
-    def __init__(self, root: str | Path, scenes_dir: str | None = None):
+    ``holdout`` names scenes of ``train/`` that count as the ``val`` split (validation scenes of data that has
+    no ``val/`` folder, such as the released data; ``flona.data.splits`` chooses them)."""
+
+    def __init__(self, root: str | Path, scenes_dir: str | None = None, holdout: tuple[str, ...] = ()):
         self.root = Path(root)
         if not self.root.is_dir():
-            raise DatasetError(f"dataset root not found: {self.root}")
+            raise DatasetError(f"dataset root not found: {self.root}" if not self.root.exists() else
+                               f"dataset root {self.root} is a file, not a folder: data.root names the folder "
+                               "that holds scenes_<N>/ and trav_maps/")
         self.scenes_dir = scenes_dir or find_scenes_dir(self.root)
         self._scenes: dict[str, SceneEntry] = {}
         for split in L.SPLITS:
             for d in sorted((self.root / self.scenes_dir / split).glob("*")):
                 if d.is_dir():
                     self._scenes[d.name] = SceneEntry(d.name, split, d)
+        self.holdout = tuple(holdout)
+        for name in self.holdout:
+            entry = self._scenes.get(name)
+            if entry is None or entry.split != "train":
+                where = "not in the dataset" if entry is None else f"a {entry.split} scene"
+                raise DatasetError(f"validation scene {name!r} is {where}: validation scenes are held out of "
+                                   f"{self.root / self.scenes_dir / 'train'}")
+            self._scenes[name] = SceneEntry(name, "val", entry.dir)
 
     def __repr__(self) -> str:
         counts = {s: len(self.scenes(s)) for s in L.SPLITS}
@@ -69,6 +82,10 @@ class FloNaDataset:
         if split is not None and split not in L.SPLITS:
             raise DatasetError(f"unknown split {split!r}; expected one of {L.SPLITS}")
         return [s for s in self._scenes.values() if split is None or s.split == split]
+
+    def folders(self, splits) -> list[str]:
+        """The split folders (``train``, ``val``, ``test``) that hold the scenes of ``splits``."""
+        return sorted({entry.dir.parent.name for split in splits for entry in self.scenes(split)})
 
     def scene(self, name: str) -> SceneEntry:
         if name not in self._scenes:

@@ -26,6 +26,8 @@ def load_benchmark(ds: FloNaDataset, split: str = "test", max_episodes: int | No
 
     ``max_episodes`` keeps a subset spread over the scenes (round robin). Rollouts need the scene geometry
     that generated worlds keep in ``scene.json``; the official data has none, so it cannot be rolled out here.
+    Worlds of an older flona stored the expert's path length as ``shortest_path_length``: there the geodesic
+    is computed now, as the generator computes it.
     """
     per_scene, scenes, cameras = [], {}, set()
     for entry in ds.scenes(split):
@@ -39,12 +41,18 @@ def load_benchmark(ds: FloNaDataset, split: str = "test", max_episodes: int | No
         scenes[entry.name] = SceneAssets(Scene.from_dict(meta["scene"]), ds.floor_plan(entry.name),
                                          ds.trav_map(entry.name), ds.map_frame(entry.name))
         cameras.add(tuple(sorted(meta["camera"].items())))
-        specs = []
+        specs, planner = [], None
         for p in pairs:
             expert = (np.asarray(p["expert_path"], float) if "expert_path" in p
                       else ds.trajectory(entry.name, p["traj"])[:, :2])
+            if "expert_path_length" in p:
+                geodesic, expert_length = float(p["shortest_path_length"]), float(p["expert_path_length"])
+            else:  # an older world: its shortest_path_length is the expert's
+                planner = planner or _planner(ds, entry.name, meta)
+                geodesic = planner.geodesic_length(np.asarray(p["start"]), np.asarray(p["goal"]))
+                expert_length = float(p["shortest_path_length"])
             specs.append(EpisodeSpec(entry.name, int(p["traj"]), (*p["start"], float(p["start_yaw"])),
-                                     tuple(p["goal"]), float(p["shortest_path_length"]), expert_path=expert))
+                                     tuple(p["goal"]), geodesic, expert_path=expert, expert_path_length=expert_length))
         per_scene.append(specs)
     if not per_scene:
         raise DatasetError(f"no {split} scenes in {ds.root}")
@@ -57,6 +65,17 @@ def load_benchmark(ds: FloNaDataset, split: str = "test", max_episodes: int | No
         episodes = episodes[:max_episodes]
     used = {e.scene for e in episodes}
     return Benchmark(episodes, {k: v for k, v in scenes.items() if k in used}, camera)
+
+
+def _planner(ds: FloNaDataset, scene: str, meta: dict):
+    """The generator's planner of ``scene`` (its episode settings from scene.json), for geodesic lengths."""
+    from flona.config import to_dataclass
+    from flona.data.episodes import EpisodeConfig, ExpertPlanner
+
+    known = {f for f in EpisodeConfig.__dataclass_fields__}
+    cfg = to_dataclass(EpisodeConfig, {k: v for k, v in meta.get("episodes", {}).items() if k in known},
+                       f"{scene}/scene.json episodes")
+    return ExpertPlanner(ds.trav_map(scene), ds.map_frame(scene), cfg)
 
 
 def _round_robin(lists: list[list]) -> list[list]:

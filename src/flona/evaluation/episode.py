@@ -35,8 +35,9 @@ END_REASONS = ("reached", "blocked", "path_limit", "replan_limit", "stuck")
 
 @dataclass(frozen=True)
 class EpisodeSpec:
-    """A test episode: start pose (x, y metres, yaw radians), goal (x, y), the expert's path length (m),
-    optionally the expert's path itself ((N, 2) metres, for plots only)."""
+    """A test episode: start pose (x, y metres, yaw radians), goal (x, y), the geodesic shortest path length
+    (m, on the traversability map dilated by the robot radius: SPL's l), optionally the expert's path ((N, 2)
+    metres, for plots only) and its length (m; ``metrics.spl_length=expert``, the authors' code)."""
 
     scene: str
     traj: int
@@ -44,6 +45,7 @@ class EpisodeSpec:
     goal: tuple[float, float]
     shortest_path_length: float
     expert_path: np.ndarray | None = field(default=None, compare=False, repr=False)
+    expert_path_length: float | None = None
 
     def __post_init__(self):
         start, goal = np.asarray(self.start, float), np.asarray(self.goal, float)
@@ -52,9 +54,11 @@ class EpisodeSpec:
                              f"got {self.start} and {self.goal}")
         if not (np.isfinite(start).all() and np.isfinite(goal).all()):
             raise ValueError(f"episode {self.scene}/{self.traj}: start and goal must be finite")
-        if not self.shortest_path_length >= 0:
-            raise ValueError(f"episode {self.scene}/{self.traj}: shortest_path_length must be >= 0, "
-                             f"got {self.shortest_path_length}")
+        for name in ("shortest_path_length", "expert_path_length"):
+            value = getattr(self, name)
+            if value is not None and not (0 <= value < math.inf):
+                raise ValueError(f"episode {self.scene}/{self.traj}: {name} must be a finite length >= 0 (metres), "
+                                 f"got {value}")
         object.__setattr__(self, "start", tuple(float(v) for v in start))
         object.__setattr__(self, "goal", tuple(float(v) for v in goal))
         object.__setattr__(self, "traj", int(self.traj))
@@ -92,7 +96,8 @@ class EpisodeResult:
         """The episode's line in episodes.jsonl."""
         s = self.spec
         return {"scene": s.scene, "traj": s.traj, "goal": list(s.goal), "start": list(s.start),
-                "shortest_path_length": s.shortest_path_length, "path_length": self.path_length,
+                "shortest_path_length": s.shortest_path_length, "expert_path_length": s.expert_path_length,
+                "path_length": self.path_length,
                 "collisions": self.collisions, "final_distance": self.final_distance,
                 "end_reason": self.end_reason, "replans": self.replans}
 

@@ -19,7 +19,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from flona.evaluation.episode import EpisodeResult
-from flona.evaluation.metrics import COLLISIONS_TAU_D, TAU_C, TAU_D, NavigationMetrics
+from flona.evaluation.metrics import MetricsConfig, NavigationMetrics
 from flona.io import atomic_write_json, atomic_write_text
 
 TRAJECTORIES = "trajectories"
@@ -90,26 +90,54 @@ def load_results(run_dir: str | Path, keys: Iterable[tuple[str, int]] | None = N
     return [(done[k], load_states(trajectory_file(run_dir, *k))) for k in keys]
 
 
-def _key(value: float) -> str:
+def grid_key(value: float) -> str:
+    """The metrics.json key of a tau_d or tau_c value: "0.3", "50", "inf"."""
     return "inf" if math.isinf(value) else f"{value:g}"
 
 
-def compute_metrics(run_dir: str | Path, method: str = "", tau_d: Sequence[float] = TAU_D,
-                    tau_c: Sequence[float] = TAU_C, keys: Iterable[tuple[str, int]] | None = None) -> dict:
-    """The metrics.json dict of the episodes in ``run_dir`` (all, or those of ``keys``)."""
-    metric = NavigationMetrics(tau_d, tau_c)
+def spl_lengths(records: Sequence[dict], spl_length: str, run_dir: str | Path = "") -> list[float]:
+    """SPL's l of each episodes.jsonl record: the geodesic (``shortest_path_length``) or the expert's length."""
+    if any("expert_path_length" not in r for r in records):  # written before the geodesic was stored
+        raise ValueError(f"{Path(run_dir) / EPISODES} was written by an older flona (its shortest_path_length is the "
+                         "expert's path length): evaluate again into a new run dir")
+    key = "shortest_path_length" if spl_length == "geodesic" else "expert_path_length"
+    lengths = [r[key] for r in records]
+    if any(v is None for v in lengths):
+        raise ValueError(f"metrics.spl_length={spl_length}: episodes in {run_dir} carry no {key}")
+    return [float(v) for v in lengths]
+
+
+def compute_metrics(run_dir: str | Path, method: str = "", config: MetricsConfig | None = None,
+                    keys: Iterable[tuple[str, int]] | None = None) -> dict:
+    """The metrics.json dict of the episodes in ``run_dir`` (all, or those of ``keys``), scored by ``config``."""
+    config = config or MetricsConfig()
+    metric = NavigationMetrics(config)
     # in episode order, whatever order they were written in: float sums then agree to the last digit
-    for record, states in sorted(load_results(run_dir, keys), key=lambda rs: (rs[0]["scene"], rs[0]["traj"])):
-        metric.update([states], [record["goal"]], [record["shortest_path_length"]])
+    done = sorted(load_results(run_dir, keys), key=lambda rs: (rs[0]["scene"], rs[0]["traj"]))
+    records = [r for r, _ in done]
+    metric.update([s for _, s in done], [r["goal"] for r in records], spl_lengths(records, config.spl_length, run_dir),
+                  [r["scene"] for r in records])
     values = {k: v.double().cpu().numpy() for k, v in metric.compute().items()}
-    grid = {name: {_key(d): {_key(c): float(values[name][i, j]) for j, c in enumerate(metric.tau_c)}
-                   for i, d in enumerate(metric.tau_d)} for name in ("sr", "spl", "soft_spl")}
-    grid.update({name: {_key(d): {_key(c): [float(v) for v in values[name][i, j]] for j, c in enumerate(metric.tau_c)}
-                        for i, d in enumerate(metric.tau_d)} for name in ("sr_ci", "spl_ci")})
-    mean = {_key(c): (None if np.isnan(v) else float(v)) for c, v in zip(metric.tau_c, values["mean_collisions"])}
-    return {"method": method, "episodes": int(values["episodes"]), "tau_d": list(metric.tau_d),
-            "tau_c": [_key(c) if math.isinf(c) else int(c) if float(c).is_integer() else c for c in metric.tau_c],
-            **grid, "mean_collisions": mean, "mean_collisions_tau_d": COLLISIONS_TAU_D}
+
+    def cells(name: str):
+        return {grid_key(d): {grid_key(c): _number(values[name][i, j]) for j, c in enumerate(config.tau_c)}
+                for i, d in enumerate(config.tau_d)}
+
+    per_c = lambda name: {grid_key(c): _number(v) for c, v in zip(config.tau_c, values[name])}  # noqa: E731
+    return {"method": method, "episodes": int(values["episodes"]), "scenes": len({r["scene"] for r in records}),
+            "tau_d": list(config.tau_d), "tau_c": [grid_key(c) if math.isinf(c) else int(c) if float(c).is_integer()
+                                                  else c for c in config.tau_c],
+            **{name: cells(name) for name in ("sr", "spl", "soft_spl", "sr_ci", "spl_ci", "sr_ci_scene",
+                                              "spl_ci_scene")},
+            "mean_collisions": per_c("mean_collisions"), "mean_collisions_ci": per_c("mean_collisions_ci"),
+            "mean_collisions_tau_d": config.collisions_tau_d, "metrics_config": config.record()}
+
+
+def _number(v):
+    """A JSON value of a float or an array of them: NaN (no value) becomes None."""
+    if np.ndim(v):
+        return None if np.isnan(v).any() else [float(x) for x in v]
+    return None if np.isnan(v) else float(v)
 
 
 def markdown_table(metrics: dict) -> str:
@@ -123,17 +151,23 @@ def markdown_table(metrics: dict) -> str:
     for c in cs:
         cells = [f"{metrics['sr'][d][c]:.1f}" for d in ds] + [f"{metrics['spl'][d][c]:.2f}" for d in ds]
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
-    d = _key(COLLISIONS_TAU_D)
-    if "sr_ci" in metrics and d in metrics["sr_ci"]:
-        lines += ["", f"95 % intervals at tau_d = {d} (SR: Wilson; SPL: normal)", "",
-                  "| tau_c | SR | SPL |", "|---|---|---|"]
-        lines += [f"| {c} | [{metrics['sr_ci'][d][c][0]:.1f}, {metrics['sr_ci'][d][c][1]:.1f}] | "
-                  f"[{metrics['spl_ci'][d][c][0]:.1f}, {metrics['spl_ci'][d][c][1]:.1f}] |" for c in cs]
-    lines += ["", f"Mean collisions of successful episodes (tau_d = {metrics['mean_collisions_tau_d']:g})", "",
+    d = grid_key(metrics["mean_collisions_tau_d"])
+    lines += ["", f"95 % intervals at tau_d = {d} (SR: Wilson; SPL: normal; both also by a bootstrap over the "
+              f"{metrics['scenes']} scenes, episodes of one scene being correlated)", "",
+              "| tau_c | SR | SR, by scene | SPL | SPL, by scene |", "|---|---|---|---|---|"]
+    lines += [f"| {c} | " + " | ".join(interval(metrics[k][d][c]) for k in ("sr_ci", "sr_ci_scene", "spl_ci",
+                                                                            "spl_ci_scene")) + " |" for c in cs]
+    mean = metrics["mean_collisions"]
+    lines += ["", f"Mean collisions of successful episodes (tau_d = {d}; interval by scene)", "",
               "| tau_c | " + " | ".join(cs) + " |", "|" + "---|" * (len(cs) + 1),
-              "| collisions | " + " | ".join("-" if metrics["mean_collisions"][c] is None
-                                             else f"{metrics['mean_collisions'][c]:.2f}" for c in cs) + " |"]
+              "| collisions | " + " | ".join("-" if mean[c] is None else f"{mean[c]:.2f} "
+                                             f"{interval(metrics['mean_collisions_ci'][c], 2)}" for c in cs) + " |"]
     return "\n".join(lines) + "\n"
+
+
+def interval(ci: list[float] | None, digits: int = 1) -> str:
+    """``[low, high]``, or ``-`` where there is none (a bootstrap over fewer than 2 scenes)."""
+    return "-" if ci is None else f"[{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
 
 
 def scalars(metrics: dict, prefix: str = "rollout/") -> dict[str, float]:
@@ -153,9 +187,8 @@ def write_metrics(run_dir: str | Path, metrics: dict) -> None:
 
 
 def recompute_metrics(run_dir: str | Path) -> dict:
-    """metrics.json's numbers again from trajectories/ and episodes.jsonl alone (method and grid are taken
+    """metrics.json's numbers again from trajectories/ and episodes.jsonl alone (method and scoring are taken
     from metrics.json when it exists, else the defaults). Does not write anything."""
     path = Path(run_dir) / METRICS
     old = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
-    tau_c = [float(c) for c in old.get("tau_c", TAU_C)]
-    return compute_metrics(run_dir, old.get("method", ""), old.get("tau_d", TAU_D), tau_c)
+    return compute_metrics(run_dir, old.get("method", ""), MetricsConfig(**old.get("metrics_config", {})))

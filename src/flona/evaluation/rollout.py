@@ -21,7 +21,7 @@ import traceback
 from collections import OrderedDict, deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from flona.evaluation.protocol import RolloutProtocol
 from flona.map_frame import DEFAULT_RESOLUTION, MapFrame
 from flona.scenes import Scene, floor_plan, map_frame_for, traversability_map
 from flona.sim.camera import CameraConfig
+
+if TYPE_CHECKING:  # torch and torchmetrics stay out of the rollout workers
+    from flona.evaluation.metrics import MetricsConfig
 
 __all__ = ["EpisodeSpec", "EpisodeResult", "Observation", "SceneAssets", "SimBackend", "run_episodes",
            "evaluate_episodes"]
@@ -330,22 +333,22 @@ def _progress(total: int):
 
 def evaluate_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scenes: Mapping[str, SceneAssets],
                       protocol: RolloutProtocol, run_dir: str | Path, camera: CameraConfig, method: str = "",
-                      batch_size: int = 8, workers: int = 0, seed: int = 0, tau_d: Sequence[float] | None = None,
-                      tau_c: Sequence[float] | None = None, resume: bool = True, plots: int = 4,
-                      progress: bool = False) -> dict:
+                      batch_size: int = 8, workers: int = 0, seed: int = 0, metrics: MetricsConfig | None = None,
+                      resume: bool = True, plots: int = 4, progress: bool = False) -> dict:
     """Roll out ``episodes`` and write DESIGN 1.4's outputs to ``run_dir``; returns the metrics.json dict.
 
     With ``resume``, episodes already in ``run_dir/episodes.jsonl`` are not run again (their results are
     read back); without it, earlier results in ``run_dir`` are replaced. ``plots``: draw the first this
-    many episodes over their floor plans (``plots/episodes.png``; 0: none).
+    many episodes over their floor plans (``plots/episodes.png``; 0: none). ``metrics``: how the episodes are
+    scored (``MetricsConfig``; default the paper's).
     """
-    from flona.evaluation.metrics import TAU_C, TAU_D
+    from flona.evaluation.metrics import MetricsConfig
     from flona.evaluation.results import ResultsWriter, compute_metrics, write_metrics
 
-    tau_d, tau_c = tuple(tau_d or TAU_D), tuple(tau_c or TAU_C)
-    if protocol.stop_distance > min(tau_d):
+    metrics = metrics or MetricsConfig()
+    if protocol.stop_distance > min(metrics.tau_d):
         raise ValueError(f"rollout.stop_distance {protocol.stop_distance} exceeds the smallest tau_d "
-                         f"{min(tau_d)}: success at that radius could not be measured")
+                         f"{min(metrics.tau_d)}: success at that radius could not be measured")
     keys = [e.key for e in episodes]
     if len(set(keys)) != len(keys):
         raise ValueError("episodes must have distinct (scene, traj) pairs (they name the trajectory files)")
@@ -353,10 +356,10 @@ def evaluate_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scene
     todo = [e for e in episodes if e.key not in writer.done]
     run_episodes(agent, pose_source, todo, scenes, protocol, camera, batch_size, workers, seed,
                  on_result=writer.add, progress=progress)
-    metrics = compute_metrics(run_dir, method, tau_d, tau_c, keys=keys)
-    write_metrics(run_dir, metrics)
+    scores = compute_metrics(run_dir, method, metrics, keys=keys)
+    write_metrics(run_dir, scores)
     if plots:
         from flona.evaluation.plots import plot_episodes
 
         plot_episodes(run_dir, episodes[:plots], scenes)
-    return metrics
+    return scores

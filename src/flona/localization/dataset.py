@@ -17,6 +17,7 @@ from torch.utils.data import DataLoader, Dataset, RandomSampler
 from flona.data.episodes import trajectory_yaws
 from flona.data.preflight import preflight
 from flona.data.reader import DatasetError, FloNaDataset
+from flona.data.splits import AUTO, check_training_splits, validation_holdout
 from flona.data.transforms import prepare_image
 from flona.localization.depth import floorplan_depths
 from flona.localization.raycast import RayCaster
@@ -30,13 +31,13 @@ class LocalizerFrames(Dataset):
     frames, so horizontal = vertical). ``augment``: random colour gains and horizontal mirroring (the depth
     columns reversed with the image: a mirrored room is as consistent as the real one)."""
 
-    def __init__(self, root: str | Path, split: str = "train", image_size: int = 224, columns: int = 40,
+    def __init__(self, root: str | Path | FloNaDataset, split: str = "train", image_size: int = 224, columns: int = 40,
                  fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0, frame_stride: int = 1,
                  max_frames: int | None = None, seed: int = 0, augment: bool = False):
         if frame_stride < 1:
             raise ValueError(f"frame_stride must be at least 1, got {frame_stride}")
         self.augment = bool(augment)
-        self.reader = FloNaDataset(root)
+        self.reader = root if isinstance(root, FloNaDataset) else FloNaDataset(root)
         self.split, self.image_size, self.columns = split, int(image_size), int(columns)
         self.d_min, self.d_max = float(d_min), float(d_max)
         self.fovs: dict[str, float] = {}
@@ -49,7 +50,7 @@ class LocalizerFrames(Dataset):
                 index += [(entry.name, k, int(i)) for i in frames]
                 poses.append(np.column_stack([traj[frames, :2], trajectory_yaws(traj)[frames]]))
         if not index:
-            raise DatasetError(f"no {split} frames in {root}")
+            raise DatasetError(f"no {split} frames in {self.reader.root}")
         # a fixed random order, so that any prefix (validation localizes the first frames) spans the scenes
         keep = np.random.default_rng(seed).permutation(len(index))[:max_frames]
         self.poses = np.concatenate(poses).astype(np.float32)[keep]  # (M, 3)
@@ -99,7 +100,8 @@ class LocalizerFrames(Dataset):
 
 class LocalizerDataModule(L.LightningDataModule):
     """Train frames from ``train_split``, validation frames from ``val_split`` (at most ``max_val_frames``,
-    fixed by ``seed``); ``ray_table(name)`` gives the scene's ray table (cached in ``table_cache_dir``
+    fixed by ``seed``; never ``test``: on data without a val split, ``val_scenes`` train scenes held out,
+    ``flona.data.splits``); ``ray_table(name)`` gives the scene's ray table (cached in ``table_cache_dir``
     when set; ``table_interior_only`` skips cells outside the building) for the localizer's validation
     recall. ``frames_per_epoch``: each training epoch a new seeded draw of that many frames (None: all of
     them), so that short runs see many frames once rather than a few many times; ``augment``: training
@@ -108,24 +110,27 @@ class LocalizerDataModule(L.LightningDataModule):
 
     def __init__(self, root: str | Path, image_size: int = 224, batch_size: int = 32, num_workers: int = 2,
                  columns: int = 40, fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0,
-                 train_split: str = "train", val_split: str = "test", frame_stride: int = 1,
+                 train_split: str = "train", val_split: str = "val", val_scenes: str | int | list[str] = AUTO,
+                 val_scenes_seed: int = 0, frame_stride: int = 1,
                  max_train_frames: int | None = None, max_val_frames: int | None = 512, seed: int = 0,
                  table_cache_dir: str | Path | None = None, table_cell: float = 0.1, table_orientations: int = 36,
                  table_max_range: float = 10.0, table_interior_only: bool = False, pin_memory: bool = False,
                  check: bool = True, frames_per_epoch: int | None = None, augment: bool = False):
         super().__init__()
         self.save_hyperparameters()
+        check_training_splits(train_split, val_split)
         if frames_per_epoch is not None and int(frames_per_epoch) < 1:
             raise ValueError(f"data.frames_per_epoch must be at least 1 or null, got {frames_per_epoch}")
         self.train_set: LocalizerFrames | None = None
         self.val_set: LocalizerFrames | None = None
         self._tables: dict[str, RayTable] = {}
+        self.dataset = FloNaDataset(root, holdout=validation_holdout(root, val_scenes, val_scenes_seed))
         if check:
-            preflight(root, (train_split, val_split))
+            preflight(root, self.dataset.folders((train_split, val_split)))
 
     def _frames(self, split: str, max_frames: int | None, augment: bool = False) -> LocalizerFrames:
         h = self.hparams
-        return LocalizerFrames(h.root, split, h.image_size, h.columns, h.fov, h.d_min, h.d_max, h.frame_stride,
+        return LocalizerFrames(self.dataset, split, h.image_size, h.columns, h.fov, h.d_min, h.d_max, h.frame_stride,
                                max_frames, h.seed, augment)
 
     def setup(self, stage: str | None = None) -> None:
@@ -162,7 +167,7 @@ class LocalizerDataModule(L.LightningDataModule):
         """The ray table of scene ``name`` (built once, then read from the cache dir)."""
         if name not in self._tables:
             h = self.hparams
-            reader = self.val_set.reader if self.val_set is not None else FloNaDataset(h.root)
+            reader = self.dataset
             self._tables[name] = load_or_build_table(reader.floor_plan(name), reader.map_frame(name),
                                                      h.table_cache_dir, name, h.table_cell,
                                                      h.table_orientations, h.table_max_range,

@@ -62,6 +62,11 @@ class PlanningGrid:
         centre = (cells + 0.5) * self.factor
         return self.frame.pixel_to_world(centre[:, ::-1])
 
+    def cell_is_free(self, xy: np.ndarray) -> bool:
+        """Whether the coarse cell of ``xy`` (metres) is on the grid and free (A* can start there)."""
+        r, c = self.to_cell(xy)
+        return 0 <= r < self.free.shape[0] and 0 <= c < self.free.shape[1] and bool(self.free[r, c])
+
     def is_free(self, xy: np.ndarray) -> np.ndarray:
         """(..., 2) metres -> (...) bool on the fine mask (False off the map)."""
         xy = np.asarray(xy)

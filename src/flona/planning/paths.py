@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from flona.planning.astar import astar
@@ -46,10 +48,20 @@ def resample(points: np.ndarray, spacing: float) -> np.ndarray:
 
 
 def plan_path(grid: PlanningGrid, start: np.ndarray, goal: np.ndarray, smooth: bool = True) -> np.ndarray | None:
-    """Shortest path (metres, (N, 2), from ``start`` to ``goal`` exactly) on the grid, or None."""
+    """Shortest path (metres, (N, 2), from ``start`` to ``goal`` exactly) on the grid, or None (also when an
+    end lies in no free cell: a point free on the fine mask can fall in a coarse cell that is not)."""
     start, goal = np.asarray(start, float), np.asarray(goal, float)
+    if not (grid.cell_is_free(start) and grid.cell_is_free(goal)):
+        return None
     cells = astar(grid.free, grid.to_cell(start), grid.to_cell(goal))
     if cells is None:
         return None
     points = np.concatenate([start[None], grid.cell_centers(cells), goal[None]])
     return shortcut(grid, points) if smooth else points
+
+
+def geodesic_length(grid: PlanningGrid, start: np.ndarray, goal: np.ndarray) -> float:
+    """Metres of the shortest path from ``start`` to ``goal`` in the grid's free space (A*, then string
+    pulling to take out the grid's staircase); inf when there is none."""
+    path = plan_path(grid, start, goal, smooth=True)
+    return math.inf if path is None else path_length(path)
