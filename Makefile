@@ -17,8 +17,8 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # The main job: build the default world (if data/small holds none), train Loc-FloDiff(GT), roll it out
-# next to Loc-A*(GT) and the route follower (its route prior alone) on every test episode and print the
-# tables side by side.
+# next to Loc-A*(GT) and the route follower (its route prior alone) on every test episode, print the
+# tables side by side and the policy against the follower pair by pair.
 RUN := outputs/quickstart/$(shell date +%Y-%m-%d_%H-%M-%S)
 run: install
 	$(PY) -m flona.train +experiment=loc_gt hydra.run.dir=$(RUN)/train_loc_gt
@@ -27,6 +27,7 @@ run: install
 	$(PY) -m flona.evaluate +experiment=loc_gt ckpt_path=$(RUN)/train_loc_gt/checkpoints/last.ckpt \
 		hydra.run.dir=$(RUN)/eval_loc_gt
 	$(PY) -m flona.report $(RUN)/eval_loc_astar_gt $(RUN)/eval_route_gt $(RUN)/eval_loc_gt --out $(RUN)/results.md
+	$(PY) -m flona.report compare $(RUN)/eval_loc_gt $(RUN)/eval_route_gt --out $(RUN)/loc_gt_vs_route.md
 
 # Every table of the paper: make study (study=quick, 144 minutes here), make study STUDY=smoke
 STUDY ?= quick

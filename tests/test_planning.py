@@ -5,7 +5,7 @@ from scipy import ndimage
 from flona.map_frame import MapFrame
 from flona.planning.astar import astar
 from flona.planning.grid import GridRegions, PlanningGrid, free_space
-from flona.planning.paths import path_length, plan_path, resample, shortcut
+from flona.planning.paths import geodesic_length, path_length, plan_path, resample, shortcut
 from flona.planning.route import RouteGrid
 
 
@@ -183,3 +183,29 @@ def test_grid_regions_give_the_nearest_cell_of_the_asked_region():
         GridRegions(grid, labels[:-1])
     with pytest.raises(ValueError, match="no free cell"):
         GridRegions(grid, np.zeros_like(labels)).nearest(wall, 3)
+
+
+def test_geodesic_length_around_a_wall_tip_is_the_known_shortest_path():
+    """A 4 m room with a 0.1 m wall from its top edge to the centre (x = 0, y in [-2, 0]), dilated by the robot
+    radius 0.18 m: the shortest way from (-1, -1) to (1, -1) goes round the rounded tip, two tangents, two arcs of
+    radius 0.18 about the wall's corners (+-0.05, 0) and the 0.1 m between them."""
+    res, r = 0.01, 0.18
+    room = np.full((400, 400), 255, np.uint8)
+    room[:3], room[-3:], room[:, :3], room[:, -3:] = 0, 0, 0, 0
+    room[:200, 195:205] = 0
+    frame = MapFrame(400, 400, res)
+    grid = PlanningGrid.from_free_space(free_space(room, r, res), frame, 0.05)
+    c, s = np.array([-0.05, 0.0]), np.array([-1.0, -1.0])
+    d = np.linalg.norm(s - c)
+    tangent = np.sqrt(d ** 2 - r ** 2)
+    side = (np.arctan2(*(s - c)[::-1]) - np.arccos(r / d)) % (2 * np.pi)  # the tangent point's angle about the corner
+    arc = r * (side - np.pi / 2)  # from there round to the point below the corner (+y)
+    expected = 2 * (tangent + arc) + 0.1
+    assert expected == pytest.approx(3.174, abs=1e-3)
+    length = geodesic_length(grid, s, np.array([1.0, -1.0]))
+    assert expected - 0.005 <= length <= expected + 0.01  # about a pixel per corner (the 5 cm grid alone: +0.09)
+    assert geodesic_length(grid, np.array([-1.0, 1.0]), np.array([1.0, 1.5])) == pytest.approx(np.hypot(2, 0.5))
+    closed = room.copy()
+    closed[:, 195:205] = 0
+    shut = PlanningGrid.from_free_space(free_space(closed, r, res), frame, 0.05)
+    assert geodesic_length(shut, s, np.array([1.0, -1.0])) == np.inf

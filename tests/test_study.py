@@ -53,7 +53,7 @@ def test_every_job_of_every_preset_composes(preset, tmp_path):
     for logger in ("csv", "all"):
         plan = build_plan(compose("study", [f"study={preset}", f"study.logger={logger}"]), tmp_path)
         jobs = [j for stage in plan.stages.values() for j in stage]
-        assert len({j.key for j in jobs}) == len(jobs) == 24
+        assert len({j.key for j in jobs}) == len(jobs) == 25
         for job in jobs:
             cfg = compose(job.entry, list(job.overrides))
             if logger == "all" and job.entry != "generate":
@@ -97,7 +97,7 @@ def test_smoke_study_writes_every_table_and_figure(smoke_study):
     positions = [report.index(s) for s in SECTIONS]
     assert positions == sorted(positions)
     verdicts = re.findall(r"\| \*\*(holds|does not hold|undecided)\*\* \|$", report, re.MULTILINE)
-    assert len(verdicts) == 11  # one row per ordering
+    assert len(verdicts) == 12  # one row per ordering
     figures = ["sr_against_tau_c.png", "sr_against_noise.png",
                *[f"paths_{m}.png" for m in ("loc_astar_f3", "loc_astar_gt", "naive", "loc_f3", "loc_gt", "loc_diff")]]
     for name in figures:

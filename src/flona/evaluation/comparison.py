@@ -64,9 +64,11 @@ def mcnemar_exact(wins_a: int, wins_b: int) -> float:
     return 1.0 if n == 0 else float(binomtest(wins_a, n, 0.5).pvalue)
 
 
-def interval_verdict(d: Difference) -> str:
-    """A > B by a paired interval of A - B: above 0 holds, below 0 does not, across 0 undecided."""
-    return "holds" if d.low > 0 else "does not hold" if d.high < 0 else "undecided"
+def interval_verdict(d: Difference, higher_is_better: bool = True) -> str:
+    """A better than B by a paired interval of A - B: entirely on the better side of 0 holds, entirely on the
+    other side does not, across 0 (or no interval) undecided."""
+    better, worse = (d.low > 0, d.high < 0) if higher_is_better else (d.high < 0, d.low > 0)
+    return "holds" if better else "does not hold" if worse else "undecided"
 
 
 def _scoring(run_dir: Path) -> MetricsConfig:

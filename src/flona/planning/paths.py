@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from flona.planning.astar import astar
@@ -60,8 +61,24 @@ def plan_path(grid: PlanningGrid, start: np.ndarray, goal: np.ndarray, smooth: b
     return shortcut(grid, points) if smooth else points
 
 
-def geodesic_length(grid: PlanningGrid, start: np.ndarray, goal: np.ndarray) -> float:
-    """Metres of the shortest path from ``start`` to ``goal`` in the grid's free space (A*, then string
-    pulling to take out the grid's staircase); inf when there is none."""
-    path = plan_path(grid, start, goal, smooth=True)
-    return math.inf if path is None else path_length(path)
+def geodesic_length(grid: PlanningGrid, start: np.ndarray, goal: np.ndarray, band: float = 0.08,
+                    cell: float = 0.01) -> float:
+    """Metres of the shortest path from ``start`` to ``goal`` in the free space of the grid's fine mask; inf
+    when there is none. The coarse grid's path keeps up to a cell more from corners than the free space
+    needs (3 % too long round a wall's end), so it only finds the way: A* on ``cell``-metre cells within
+    ``band`` metres of it, then string pulling on the fine mask, gives the length to about ``cell`` per corner."""
+    coarse = plan_path(grid, start, goal, smooth=True)
+    if coarse is None:
+        return math.inf
+    frame = grid.frame
+    corridor = np.zeros(grid.fine.shape, np.uint8)
+    pixels = np.round(frame.world_to_pixel(coarse)).astype(np.int32)
+    cv2.polylines(corridor, [pixels], False, 1, thickness=2 * int(round(band / frame.resolution)) + 1)
+    near = PlanningGrid.from_free_space(grid.fine & (corridor > 0), frame, cell)
+    if not (near.cell_is_free(start) and near.cell_is_free(goal)):
+        return path_length(coarse)
+    cells = astar(near.free, near.to_cell(start), near.to_cell(goal))
+    if cells is None:
+        return path_length(coarse)
+    points = np.concatenate([np.asarray(start, float)[None], near.cell_centers(cells), np.asarray(goal, float)[None]])
+    return min(path_length(shortcut(PlanningGrid(grid.fine, frame, 1, grid.fine), points)), path_length(coarse))

@@ -33,7 +33,7 @@ def sr_against_tau_c(results: dict, tau_d: str, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6.5, 4))
     cs = [str(c) for c in results[TABLE1[0]]["mean_collisions"]]
     for i, m in enumerate([*TABLE1, "loc_diff"]):
-        offset = (i - 2.5) * 0.05  # side by side, so the intervals stay readable
+        offset = (i - 3) * 0.05  # side by side, so the intervals stay readable
         _errorbar(ax, [j + offset for j in range(len(cs))], [estimate(results[m], "sr", tau_d, c) for c in cs],
                   label=NAMES[m])
     ax.set_xticks(range(len(cs)), cs)

@@ -65,14 +65,15 @@ def run_study(cfg: DictConfig) -> dict:
     results = load_results(plan)
     headline = {"tau_d": str(s.headline.tau_d), "tau_c": str(s.headline.tau_c)}
     heights = camera_heights(cfg)
-    claims = tables.orderings(results, headline, heights)
+    run_dirs = {m: job.run_dir(plan.jobs_dir) for m, job in plan.methods.items()}
+    claims = tables.orderings(results, run_dirs, headline, heights)
     text = report_text(cfg, plan, results, headline, heights, claims, run_dir)
     runs.append(("report", 1, 1, time.perf_counter() - start))
     text += stages_section(runs, total, plan)
     path = run_dir / "report.md"
     atomic_write_text(path, text)
     print(f"report: {path}")
-    verdicts = {claim: v for claim, _, _, v in claims}
+    verdicts = {claim.text: claim.verdict for claim in claims}
     return {"report": path, "orderings": verdicts, "seconds": {stage: sec for stage, _, _, sec in runs}}
 
 
@@ -87,18 +88,23 @@ def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, heig
     """report.md up to the stages section (``claims``: ``tables.orderings``); draws the figures into
     ``run_dir/figures``."""
     s = cfg.study
-    d, c = headline["tau_d"], headline["tau_c"]
+    d = headline["tau_d"]
+    run_dirs = {m: job.run_dir(plan.jobs_dir) for m, job in plan.methods.items()}
     fig_dir = run_dir / "figures"
     episodes = results["loc_gt"]["episodes"]
     tau_c_fig = figures.sr_against_tau_c(results, d, fig_dir / "sr_against_tau_c.png")
-    noise_fig = figures.sr_against_noise(results, d, c, fig_dir / "sr_against_noise.png")
-    paths = figures.copy_path_plots({m: j.run_dir(plan.jobs_dir) for m, j in plan.methods.items()
-                                     if m in (*tables.TABLE1, "loc_diff")}, fig_dir)
+    noise_fig = figures.sr_against_noise(results, d, headline["tau_c"], fig_dir / "sr_against_noise.png")
+    paths = figures.copy_path_plots({m: r for m, r in run_dirs.items() if m in (*tables.TABLE1, "loc_diff")},
+                                    fig_dir)
     lines = [f"# The study `{s.name}`: the paper's tables on world `{s.world}`", "",
-             f"{episodes} test episodes per method (seed {s.seed}); 95 % intervals in brackets (SR: Wilson, SPL: "
-             "normal). The paper's numbers (FloNa, AAAI 2025) are for its benchmark (Gibson's test scenes), so "
-             "compare orderings, not values.", "",
+             f"{episodes} test episodes per method (seed {s.seed}), the same episodes for every method; 95 % intervals "
+             "in brackets (SR: Wilson, SPL: normal; metrics.json also holds intervals by a bootstrap over the "
+             "scenes). SPL divides by the geodesic shortest path, and an episode fails once its collisions exceed "
+             "tau_c (the paper's definitions). The paper's numbers (FloNa, AAAI 2025) are for its benchmark "
+             "(Gibson's test scenes), so compare orderings, not values.", "",
              "## Table 1: success rate and SPL", "", tables.table1(results),
+             "What the network adds to the floor-plan route it is given (not one of the paper's orderings): "
+             + tables.network_line(run_dirs, headline), "",
              "## Table 2: collisions", "", tables.table2(results),
              "## Table 3: pose noise", "", tables.table3(results, headline, s.train_pose_noise),
              "## Table A1: the localizer's camera height", "", tables.tableA1(results, headline, heights),

@@ -1,22 +1,25 @@
 """The report's tables (the paper's Tables 1, 2, 3, A1, A2 beside its numbers) and the orderings it claims,
-decided from the 95 % intervals.
+decided by paired tests on the episodes both methods ran (``flona.evaluation.comparison``).
 
 ``results``: method key (``flona.study.plan``) -> its ``metrics.json`` dict (DESIGN 1.4; SR, SPL in percent)
-or, for ``localizer_*``, its ``localization_metrics.json`` dict. ``heights``: the camera height (metres) of the
-world each localizer was trained on, ``{"base": 0.85, "high": 1.7}``.
+or, for ``localizer_*``, its ``localization_metrics.json`` dict. ``runs``: method key -> its evaluation run dir.
+``heights``: the camera height (metres) of the world each localizer was trained on, ``{"base": 0.85, "high": 1.7}``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import torch
 
+from flona.evaluation.comparison import PairedCell, cell, compare_runs, interval_verdict
 from flona.evaluation.metrics import wilson_interval
 
 NAMES = {"loc_astar_f3": "Loc-A*(F3)", "loc_astar_gt": "Loc-A*(GT)", "naive": "Naive-FloDiff",
-         "loc_f3": "Loc-FloDiff(F3)", "loc_gt": "Loc-FloDiff(GT)", "loc_diff": "Loc-Diff(GT)"}
-TABLE1 = ("loc_astar_f3", "loc_astar_gt", "naive", "loc_f3", "loc_gt")
+         "loc_f3": "Loc-FloDiff(F3)", "loc_gt": "Loc-FloDiff(GT)", "loc_diff": "Loc-Diff(GT)",
+         "route_gt": "route follower (GT)"}
+TABLE1 = ("loc_astar_f3", "loc_astar_gt", "naive", "loc_f3", "route_gt", "loc_gt")
 # The paper's numbers (FACTS 1): SR, SPL (%) at tau_d = 0.3 m, tau_c = 50.
 PAPER_TABLE1 = {"loc_astar_f3": (0.6, 0.60), "loc_astar_gt": (29.4, 29.3), "naive": (15.6, 7.31),
                 "loc_f3": (20.6, 9.98), "loc_gt": (68.4, 53.4)}
@@ -25,9 +28,11 @@ PAPER_TABLE2 = {"loc_astar_gt": {"10": 6.03, "30": 16.21, "50": 25.65},
 PAPER_TABLE3 = {0.0: (68.4, 53.4), 0.1: (26.0, 10.8), 0.3: (20.0, 8.21), 0.5: (24.0, 12.2)}
 PAPER_A1 = {"base": 21.8, "high": 20.6}   # SR of Loc-FloDiff with F3* (the agent's height) / off-the-shelf F3Loc
 PAPER_A2 = {"loc_diff": {"50": 63.0, "inf": 51.1}, "loc_gt": {"50": 68.4, "inf": 75.8}}
-RULE = ("An ordering A > B **holds** when A's 95 % interval lies entirely above B's, **does not hold** when it "
-        "lies entirely below, and is **undecided** when the intervals overlap (SR: Wilson intervals; SPL: normal "
-        "intervals; localizer recall: Wilson intervals over the evaluated frames).")
+RULE = ("Both methods of an ordering A > B ran the same episodes, so it is decided pair by pair: in SR it **holds** "
+        "when A wins more of the pairs where the two differ and McNemar's exact test gives p < 0.05, **does not "
+        "hold** when B wins more with p < 0.05, and is **undecided** otherwise; in SPL it holds (does not hold) when "
+        "the 95 % paired bootstrap interval of A - B, drawn by scene, lies above (below) 0. Localizer recall (not "
+        "paired here) is decided by its Wilson intervals over the evaluated frames: A's entirely above B's holds.")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,26 +87,28 @@ def table1(results: dict) -> str:
     for name, label, column in (("sr", "SR", 0), ("spl", "SPL", 1)):
         for d in first[name]:
             head = ["method", *[f"tau_c {c}" for c in cs], "paper (tau_d 0.3, tau_c 50)"]
-            rows = [[NAMES[m], *[str(estimate(results[m], name, d, c)) for c in cs], f"{PAPER_TABLE1[m][column]:g}"]
-                    for m in TABLE1]
+            rows = [[NAMES[m], *[str(estimate(results[m], name, d, c)) for c in cs],
+                     f"{PAPER_TABLE1[m][column]:g}" if m in PAPER_TABLE1 else "-"] for m in TABLE1 if m in results]
             parts.append(f"{label} % [95 % interval] at tau_d = {d} m\n\n" + _table(head, rows))
     return "\n".join(parts)
 
 
 def table2(results: dict) -> str:
-    """Mean collisions of successful episodes per method and tau_c (no interval: metrics.json has none)."""
+    """Mean collisions of successful episodes per method and tau_c, with their intervals (bootstrap by scene)."""
     first = results[TABLE1[0]]
     cs = [c for c in first["mean_collisions"]]
     head = ["method", *[f"tau_c {c}" for c in cs], "paper (tau_c 10 / 30 / 50)"]
     rows = []
-    for m in TABLE1:
-        mc = results[m]["mean_collisions"]
+    for m in (m for m in TABLE1 if m in results):
+        mc, ci = results[m]["mean_collisions"], results[m]["mean_collisions_ci"]
         paper = " / ".join(f"{v:g}" for v in PAPER_TABLE2[m].values()) if m in PAPER_TABLE2 else "-"
-        rows.append([NAMES[m], *["-" if mc[c] is None else f"{mc[c]:.2f}" for c in cs], paper])
+        rows.append([NAMES[m], *["-" if mc[c] is None else f"{mc[c]:.2f}" + ("" if ci[c] is None else
+                                                                          f" [{ci[c][0]:.2f}, {ci[c][1]:.2f}]")
+                                 for c in cs], paper])
     tau_d = first.get("mean_collisions_tau_d", 0.3)
-    return (f"Mean collisions of successful episodes (tau_d = {tau_d:g} m; '-': no success). metrics.json gives them "
-            "no interval, so the paper's claim that Loc-FloDiff(GT) collides less than Loc-A*(GT) is not decided "
-            "here.\n\n" + _table(head, rows))
+    return (f"Mean collisions of successful episodes (tau_d = {tau_d:g} m; '-': no success), 95 % intervals by a "
+            "bootstrap over the scenes. The paper's claim that Loc-FloDiff(GT) collides less than Loc-A*(GT) is "
+            "decided pair by pair in the orderings below (collisions per episode).\n\n" + _table(head, rows))
 
 
 def noise_keys(results: dict, trained: bool = False) -> list[tuple[float, str]]:
@@ -164,32 +171,69 @@ def tableA2(results: dict, headline: dict) -> str:
             + _table(["method", f"SR tau_c {c}", "SR tau_c inf", f"SPL tau_c {c}", "paper SR tau_c 50 / inf"], rows))
 
 
-def orderings(results: dict, headline: dict, heights: dict) -> list[tuple[str, Estimate, Estimate, str]]:
-    """(claim, A, B, verdict) for every ordering the paper claims, at the headline cell."""
-    d, c = headline["tau_d"], headline["tau_c"]
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """One of the paper's orderings A > B, the evidence and the verdict."""
 
-    def sr(m: str) -> Estimate:
-        return estimate(results[m], "sr", d, c)
+    text: str
+    a: str  # A's value (and interval)
+    b: str
+    evidence: str  # the paired test, or the intervals
+    verdict: str
+
+
+def _paired(text: str, c: PairedCell, metric: str) -> Claim:
+    """A claim decided on one compared cell: SR by McNemar, SPL and collisions (fewer is better) by the paired
+    interval of A - B."""
+    if metric == "sr":
+        return Claim(text, f"{c.sr_a:.1f}", f"{c.sr_b:.1f}",
+                     f"pairs won {c.wins_a} / {c.wins_b}, p = {c.p_value:.2g}; A - B {c.sr}", c.verdict())
+    diff = c.spl if metric == "spl" else c.collisions
+    unit = "points of SPL" if metric == "spl" else "collisions per episode"
+    return Claim(text, "", "", f"A - B {diff} {unit}", interval_verdict(diff, higher_is_better=metric == "spl"))
+
+
+def orderings(results: dict, runs: dict[str, Path], headline: dict, heights: dict) -> list[Claim]:
+    """Every ordering the paper claims, at the headline cell: navigation ones paired (``compare_runs`` of the two
+    methods' run dirs), the localizers' recall by its intervals."""
+    d, c = headline["tau_d"], headline["tau_c"]
+    compared: dict[tuple[str, str], PairedCell] = {}
+
+    def at(a: str, b: str) -> PairedCell:
+        if (a, b) not in compared:
+            compared[(a, b)] = cell(compare_runs(runs[a], runs[b]), d, c)
+        return compared[(a, b)]
 
     low, high = f"{heights['base']:.2f} m localizer", f"{heights['high']:.2f} m localizer"
-    claims = [("Loc-FloDiff(GT) > Loc-A*(GT), SR", sr("loc_gt"), sr("loc_astar_gt")),
-              ("Loc-FloDiff(GT) > Loc-A*(GT), SPL", estimate(results["loc_gt"], "spl", d, c),
-               estimate(results["loc_astar_gt"], "spl", d, c)),
-              ("Loc-FloDiff(GT) > Loc-Diff(GT), SR", sr("loc_gt"), sr("loc_diff")),
-              ("GT pose > localizer pose: Loc-FloDiff(GT) > Loc-FloDiff(F3), SR", sr("loc_gt"), sr("loc_f3")),
-              ("localizer pose > learned pose: Loc-FloDiff(F3) > Naive-FloDiff, SR", sr("loc_f3"), sr("naive")),
-              (f"{low} > {high}, R@1 m", recall_estimate(results["localizer_base"]),
-               recall_estimate(results["localizer_high"])),
-              (f"{low} > {high}, SR of Loc-FloDiff(F3)", sr("loc_f3"), sr("loc_f3_high"))]
+    claims = [_paired("Loc-FloDiff(GT) > Loc-A*(GT), SR", at("loc_gt", "loc_astar_gt"), "sr"),
+              _paired("Loc-FloDiff(GT) > Loc-A*(GT), SPL", at("loc_gt", "loc_astar_gt"), "spl"),
+              _paired("Loc-FloDiff(GT) collides less than Loc-A*(GT)", at("loc_gt", "loc_astar_gt"), "collisions"),
+              _paired("Loc-FloDiff(GT) > Loc-Diff(GT), SR", at("loc_gt", "loc_diff"), "sr"),
+              _paired("GT pose > localizer pose: Loc-FloDiff(GT) > Loc-FloDiff(F3), SR", at("loc_gt", "loc_f3"), "sr"),
+              _paired("localizer pose > learned pose: Loc-FloDiff(F3) > Naive-FloDiff, SR", at("loc_f3", "naive"), "sr")]
+    ra, rb = recall_estimate(results["localizer_base"]), recall_estimate(results["localizer_high"])
+    claims.append(Claim(f"{low} > {high}, R@1 m", str(ra), str(rb), "Wilson intervals", verdict(ra, rb)))
+    claims.append(_paired(f"{low} > {high}, SR of Loc-FloDiff(F3)", at("loc_f3", "loc_f3_high"), "sr"))
     levels = noise_keys(results)
     if len(levels) > 1:
-        claims.append((f"SR falls with noise: no noise > {levels[-1][0]:g} m", sr("loc_gt"), sr(levels[-1][1])))
-        claims += [(f"stays above Naive: {std:g} m noise > Naive-FloDiff, SR", sr(k), sr("naive"))
+        claims.append(_paired(f"SR falls with noise: no noise > {levels[-1][0]:g} m", at("loc_gt", levels[-1][1]),
+                              "sr"))
+        claims += [_paired(f"stays above Naive: {std:g} m noise > Naive-FloDiff, SR", at(k, "naive"), "sr")
                    for std, k in levels[1:]]
-    return [(claim, a, b, verdict(a, b)) for claim, a, b in claims]
+    return claims
 
 
-def orderings_table(claims: list[tuple[str, Estimate, Estimate, str]], headline: dict) -> str:
-    rows = [[claim, str(a), str(b), f"**{v}**"] for claim, a, b, v in claims]
+def network_line(runs: dict[str, Path], headline: dict) -> str:
+    """What the network adds to its route prior: Loc-FloDiff(GT) against the route follower, pair by pair."""
+    from flona.evaluation.comparison import headline as paired_headline
+
+    if "route_gt" not in runs:
+        return ""
+    c = cell(compare_runs(runs["loc_gt"], runs["route_gt"]), headline["tau_d"], headline["tau_c"])
+    return paired_headline(c, "Loc-FloDiff(GT)", "the route follower") + ".\n"
+
+
+def orderings_table(claims: list[Claim], headline: dict) -> str:
+    rows = [[k.text, k.a, k.b, k.evidence, f"**{k.verdict}**"] for k in claims]
     return (f"{RULE} At tau_d = {headline['tau_d']} m, tau_c = {headline['tau_c']}.\n\n"
-            + _table(["the paper's ordering A > B", "A", "B", "here"], rows))
+            + _table(["the paper's ordering A > B", "A", "B", "evidence", "here"], rows))
