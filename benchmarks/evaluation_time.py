@@ -48,30 +48,31 @@ SETTINGS = {
 
 class ReencodingAgent(FloDiffAgent):
     """The FloDiff agent encoding every frame and the floor plan at every plan (``obs_images`` and
-    ``floor_plan`` in the batch instead of the kept tokens); the same bump memory and route cue."""
+    ``floor_plan`` in the batch instead of the kept tokens); the same route memory and route cue."""
 
     @classmethod
     def like(cls, agent: FloDiffAgent) -> "ReencodingAgent":
+        m = agent.memory
         return cls(agent.policy, agent.context_size, agent.image_size, agent.num_samples, agent.device,
-                   agent.policy_batch_size, agent.restart_after_turn, agent.bumps.radius, agent.bumps.weight)
+                   agent.policy_batch_size, agent.restart_after_turn, m.radius, m.weight, m.sensor)
 
     def batch(self, observations):
         import torch
 
         rows = []
-        for o in observations:
+        for o, grid in zip(observations, self.memory.route_grids(observations)):
             frames = [self.inputs.frame(image) for image in [*o.recent_frames, o.image][-(self.context_size + 1):]]
             frames = [frames[0]] * (self.context_size + 1 - len(frames)) + frames  # the oldest repeated
             rows.append({"obs_images": np.stack(frames),
                          **self.inputs.without_frames(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal,
-                                                      route_grid=self.bumps.route_grid(o))})
+                                                      route_grid=grid)})
         return {key: torch.from_numpy(np.stack([r[key] for r in rows])) for key in rows[0]}
 
 
 def run(setting: str, workers: int, ckpt: str, root: str, episodes: int, out: Path) -> dict:
     make_agent = evaluate_module.make_agent
     if setting.startswith("reencode"):
-        evaluate_module.make_agent = lambda cfg: ReencodingAgent.like(make_agent(cfg))
+        evaluate_module.make_agent = lambda cfg, bench=None: ReencodingAgent.like(make_agent(cfg, bench))
     run_dir = out / f"{setting}_w{workers}"
     try:
         cfg = compose("evaluate", ["+experiment=loc_gt", f"ckpt_path={ckpt}", f"data.root={root}",

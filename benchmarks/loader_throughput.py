@@ -37,8 +37,8 @@ def step_rate(cfg, steps: int) -> float:
     dm.setup()
     batch = next(iter(dm.train_dataloader()))
     model = hydra.utils.instantiate(cfg.model)
-    opt = model.configure_optimizers()
-    opt = opt["optimizer"] if isinstance(opt, dict) else opt
+    o = cfg.model.optimizer  # the recipe's optimiser; its schedule needs a trainer and changes no step's cost
+    opt = torch.optim.AdamW(model.net.parameters(), lr=o.lr, weight_decay=o.weight_decay, fused=o.fused)
     best = float("inf")
     for i in range(steps + 1):
         t = time.perf_counter()

@@ -292,30 +292,56 @@ def _observation(plan, frame, position, yaw, goal, **kw):
 
 def test_bump_memory_sends_the_route_around_where_the_robot_bumped(two_rooms):
     """In the left room, 3 m straight to the goal; after a bump straight ahead the route cue bends round it."""
-    from flona.evaluation.agents import BumpMemory, RouteAgent
+    from flona.evaluation.agents import RouteAgent
+    from flona.evaluation.route_memory import RouteMemory
 
     plan, frame = two_rooms
     inputs = PolicyInputs(RELATIVE, image_size=32)
-    memory = BumpMemory(inputs, radius=0.3, weight=50.0)
+    memory = RouteMemory(inputs, radius=0.3, weight=50.0)
     start, goal = np.array([-2.6, -1.0]), np.array([-0.4, -1.0])
     first = _observation(plan, frame, start, 0.0, goal, new_episode=True)
-    assert memory.route_grid(first) is None  # no bump yet: the scene's grid
+    assert memory.route_grids([first]) == [None]  # no bump yet: the scene's grid
     straight = inputs.route("A_0", plan, frame, start, 0.0, goal)
     np.testing.assert_allclose(straight[:, 1], 0.0, atol=0.02)
     # blocked going +x, then turned 90 deg clockwise (yaw +90): the bump lies 90 deg to the right of the heading
     bumped = _observation(plan, frame, start, math.pi / 2, goal, turned=True, bump_bearing=-math.pi / 2)
-    grid = memory.route_grid(bumped)
+    (grid,) = memory.route_grids([bumped])
     np.testing.assert_allclose(memory.bumps(0), [start + [0.18, 0.0]], atol=1e-9)
     around = inputs.route("A_0", plan, frame, start, 0.0, goal, grid) * 2.0  # robot frame, metres, yaw 0
     assert np.abs(around[:4, 1]).max() > 0.25  # it leaves the straight line to pass the bump
     assert np.linalg.norm(inputs.route("A_0", plan, frame, start, 0.0, goal) - straight) == 0  # the scene's kept
-    memory.route_grid(_observation(plan, frame, start, 0.0, goal, new_episode=True))
+    memory.route_grids([_observation(plan, frame, start, 0.0, goal, new_episode=True)])
     assert memory.bumps(0) == []  # a new episode starts with none
     # the route follower drives exactly that cue, 0.045 m steps
     agent = RouteAgent(RELATIVE, horizon=8, spacing=0.045, bump_radius=0.3)
     (steps,) = agent.plan([first])
     np.testing.assert_allclose(steps, start + np.stack([0.045 * np.arange(1, 9), np.zeros(8)], -1), atol=0.03)  # cell centres
     with pytest.raises(ValueError, match="bump_radius"):
-        BumpMemory(inputs, radius=-1.0)
+        RouteMemory(inputs, radius=-1.0)
     with pytest.raises(ValueError, match="route cue"):
         RouteAgent(InputConfig(condition="absolute"))
+
+
+def test_sightings_send_the_route_around_furniture_before_the_robot_reaches_it(two_rooms):
+    """A box the floor plan does not show, 1.2 m ahead in the left room: the oracle sensor sees it from the start
+    and the route cue bends round it at once; a sighting on a floor-plan wall changes nothing."""
+    from flona.evaluation.route_memory import OracleObstacles, RouteMemory
+
+    plan, frame = two_rooms
+    trav = plan.copy()
+    box = frame.world_to_index(np.array([[-1.6, -1.3], [-1.3, -0.7]]))
+    trav[box[0][0]:box[0][1], box[1][0]:box[1][1]] = 0  # x in [-1.6, -1.3], y in [-1.3, -0.7]
+    inputs = PolicyInputs(RELATIVE, image_size=32)
+    sensor = OracleObstacles({"A_0": (trav, frame)}, fov=45.0, columns=40, max_range=3.0)
+    memory = RouteMemory(inputs, sensor=sensor)
+    start, goal = np.array([-2.8, -1.0]), np.array([-0.4, -1.0])
+    straight = inputs.route("A_0", plan, frame, start, 0.0, goal) * 2.0
+    assert np.abs(straight[:, 1]).max() < 0.03  # the floor plan alone: straight through the box (cell centres)
+    (grid,) = memory.route_grids([_observation(plan, frame, start, 0.0, goal, new_episode=True)])
+    around = inputs.route("A_0", plan, frame, start, 0.0, goal, grid) * 2.0
+    assert np.abs(around[:6, 1]).max() > 0.3  # round the box, seen 1.2 m ahead, before any bump
+    # looking at the far wall only (the box behind): nothing new, the scene's own grid
+    fresh = RouteMemory(inputs, sensor=sensor)
+    (grid,) = fresh.route_grids([_observation(plan, frame, np.array([-1.0, -1.0]), 0.0, goal, new_episode=True)])
+    assert grid is None and sensor.distances([_observation(plan, frame, np.array([-1.0, -1.0]), 0.0, goal)]
+                                             ).min() < 3.0  # the wall at x = 0 is seen, and left out

@@ -284,6 +284,17 @@ def test_cosine_learning_rate_decays_over_the_run_and_unknown_schedules_are_refu
         tiny_model(lr_schedule="step")
 
 
+def test_obstacle_depths_see_the_furniture_the_floor_plan_leaves_out(micro_world):
+    plan = LocalizerFrames(micro_world, "val", image_size=32, columns=8, seed=0)
+    trav = LocalizerFrames(micro_world, "val", image_size=32, columns=8, seed=0, depth_map="traversability")
+    a = np.stack([plan[i]["depth"].numpy() for i in range(len(plan))])
+    b = np.stack([trav[i]["depth"].numpy() for i in range(len(trav))])
+    assert (b <= a + 0.02).all()  # furniture only ever comes before the walls
+    assert (b < a - 0.3).mean() > 0.01  # and some columns look at it (2 % of them in this scene)
+    with pytest.raises(ValueError, match="data.depth_map"):
+        LocalizerFrames(micro_world, "train", depth_map="walls")
+
+
 def test_dataset_yields_documented_shapes(micro_world):
     frames = LocalizerFrames(micro_world, "train", image_size=32, columns=8, max_frames=20, seed=0)
     sample = frames[0]

@@ -18,6 +18,8 @@ frame_stride: 1            # every n-th frame of each trajectory
 max_train_frames: null     # a seeded subset (null = all)
 frames_per_epoch: null     # a new seeded draw of this many training frames every epoch (null = all)
 augment: false             # training frames: colour gains and mirroring (depth columns reversed with them)
+depth_map: floor_plan      # labels cast on: floor_plan (the localizer) | traversability (furniture too: the
+#                            obstacle sensor, +experiment=obstacle_depth)
 max_val_frames: 512
 seed: ${seed}
 table_cache_dir: ${paths.data_dir}/ray_tables   # ray tables per scene (file names carry a map hash)

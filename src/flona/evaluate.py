@@ -15,13 +15,35 @@ from flona.io import atomic_write_json, read_image
 from flona.runs import build_loggers, ensure_world, log_images, resolve_run_dir, silence_library_noise
 
 
-def make_agent(cfg: DictConfig):
+def make_sensor(cfg: DictConfig, bench):
+    """The obstacle sensor of the route memory (``evaluation.obstacles.sensor``): None, the oracle on the
+    benchmark scenes' traversability maps, or a trained obstacle-depth network."""
+    from flona.evaluation.route_memory import NetworkObstacles, OracleObstacles
+
+    o = cfg.evaluation.obstacles
+    if o.sensor in (None, "none"):
+        return None
+    if o.sensor not in ("oracle", "network"):
+        raise ConfigError(f"evaluation.obstacles.sensor must be none, oracle or network, got {o.sensor!r}")
+    if not o.max_range > 0 or o.columns < 1:
+        raise ConfigError(f"evaluation.obstacles: max_range > 0 and columns >= 1 required, got {o.max_range}, "
+                          f"{o.columns}")
+    if o.sensor == "network":
+        return NetworkObstacles(o.checkpoint, float(o.max_range), cfg.evaluation.device,
+                                key="evaluation.obstacles.checkpoint")
+    fov = bench.camera.fov if o.fov is None else float(o.fov)
+    return OracleObstacles({name: (a.trav_map, a.frame) for name, a in bench.scenes.items()}, fov,
+                           int(o.columns), float(o.max_range))
+
+
+def make_agent(cfg: DictConfig, bench=None):
     """The agent of ``cfg.agent``: Loc-A* or the route follower (no checkpoint), or FloDiff (``ckpt_path``
-    required, of the experiment's ``model.variant``)."""
+    required, of the experiment's ``model.variant``); ``bench`` (``load_benchmark``) for an obstacle sensor."""
     from flona.data.inputs import InputConfig
     from flona.evaluation.agents import FloDiffAgent, LocAStarAgent, RouteAgent
 
     ev = cfg.evaluation
+    sensor = make_sensor(cfg, bench) if bench is not None else None
     if cfg.agent == "loc_astar":
         with config_errors("evaluation.loc_astar"):
             return LocAStarAgent(**OmegaConf.to_container(ev.loc_astar), horizon=int(cfg.data.horizon),
@@ -30,7 +52,7 @@ def make_agent(cfg: DictConfig):
         with config_errors("model.inputs"):
             inputs = to_dataclass(InputConfig, OmegaConf.to_container(cfg.model.inputs, resolve=True), "model.inputs")
         return RouteAgent(inputs, horizon=int(cfg.data.horizon), spacing=float(cfg.model.normalizer.spacing),
-                          bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight))
+                          bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor)
     if cfg.agent != "flodiff":
         raise ConfigError(f"agent must be 'flodiff', 'loc_astar' or 'route', got {cfg.agent!r}")
     read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))
@@ -43,15 +65,16 @@ def make_agent(cfg: DictConfig):
                         num_samples=int(ev.num_samples), device=ev.device,
                         policy_batch_size=int(ev.policy_batch_size),
                         restart_after_turn=bool(ev.restart_context_after_turn),
-                        bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight))
+                        bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor)
 
 
 def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
     """Episodes already in ``run_dir`` are reused only when they come from the very same method and settings."""
     record = {"experiment": cfg.experiment, "agent": cfg.agent, "ckpt_path": cfg.ckpt_path,
               "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
-              **{k: cfg.evaluation[k] for k in ("num_samples", "policy_batch_size", "restart_context_after_turn",
-                                                 "sampler", "diffusion_steps", "bump_radius", "bump_weight")}}
+              **{k: OmegaConf.to_container(cfg.evaluation[k]) if k == "obstacles" else cfg.evaluation[k]
+                 for k in ("num_samples", "policy_batch_size", "restart_context_after_turn", "sampler",
+                           "diffusion_steps", "bump_radius", "bump_weight", "obstacles")}}
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):
@@ -84,7 +107,7 @@ def evaluate(cfg: DictConfig) -> dict:
     protocol = to_dataclass(RolloutProtocol, cfg.rollout, "rollout")
     scoring = to_dataclass(MetricsConfig, cfg.metrics, "metrics")
     bench = load_benchmark(ds, ev.split, ev.max_episodes)
-    agent = make_agent(cfg)
+    agent = make_agent(cfg, bench)
     with config_errors("pose"):
         pose_source = make_pose_source(cfg.pose)
     print(f"evaluating {cfg.experiment} on {len(bench.episodes)} episodes of {len(bench.scenes)} {ev.split} scenes")

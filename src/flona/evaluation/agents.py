@@ -14,11 +14,11 @@ import torch
 from scipy import ndimage
 
 from flona.data.inputs import InputConfig, PolicyInputs
+from flona.evaluation.route_memory import ObstacleSensor, RouteMemory
 from flona.evaluation.rollout import Observation
 from flona.networks.modes import evaluation_mode
 from flona.planning.grid import GridRegions, PlanningGrid, free_space
 from flona.planning.paths import plan_path, resample
-from flona.planning.route import RouteGrid
 
 
 class Agent(Protocol):
@@ -88,70 +88,32 @@ class LocAStarAgent:
         pass
 
 
-class BumpMemory:
-    """Where each episode's robot bumped, and a route grid that avoids those places.
-
-    A bump is placed ``route_radius`` ahead of the robot along the blocked step
-    (``Observation.bump_bearing``); within ``radius`` metres of it the episode's route grid costs
-    ``1 + weight`` times more, so the route cue (and a route prior) goes around what the floor plan does
-    not show once the robot has met it: the camera looks ahead only, and after the recovery turn the
-    obstacle is behind it. ``radius`` 0 (or a policy without the route cue) turns it off.
-    """
-
-    def __init__(self, inputs: PolicyInputs, radius: float = 0.0, weight: float = 50.0):
-        if radius < 0 or weight < 0:
-            raise ValueError(f"evaluation.bump_radius and evaluation.bump_weight must be >= 0, got {radius}, {weight}")
-        self.inputs, self.radius, self.weight = inputs, float(radius), float(weight)
-        self._episodes: dict[int, tuple[list[np.ndarray], RouteGrid]] = {}  # episode -> bumps, grid avoiding them
-
-    def route_grid(self, obs: Observation) -> RouteGrid | None:
-        """The grid of ``obs``'s episode, after noting its bump if it has one; None: the scene's own."""
-        if obs.new_episode:
-            self.forget(obs.key)
-        if not (self.radius > 0 and self.inputs.cfg.uses_route):
-            return None
-        if obs.turned and obs.bump_bearing is not None:
-            bearing = obs.yaw + obs.bump_bearing
-            bumps = self.bumps(obs.key)
-            bumps.append(obs.position + self.inputs.cfg.route_radius * np.array([np.cos(bearing), np.sin(bearing)]))
-            grid = self.inputs.route_grid(obs.scene, obs.floor_plan, obs.map_frame)
-            self._episodes[obs.key] = (bumps, grid.avoiding(np.array(bumps), self.radius, self.weight))
-        return self._episodes[obs.key][1] if obs.key in self._episodes else None
-
-    def bumps(self, key: int) -> list[np.ndarray]:
-        """(2,) world metres of each bump of episode ``key`` so far."""
-        return self._episodes[key][0] if key in self._episodes else []
-
-    def forget(self, key: int) -> None:
-        self._episodes.pop(key, None)
-
-
 class RouteAgent:
     """The route cue driven as it is, with no network: ``horizon`` steps of ``spacing`` metres along the
     floor-plan route that the policies' route cue is built from (``PolicyInputs``, the same settings),
-    with the same bump memory. It is what a route-prior policy does with a zero residual, so it tells
-    what the learned part adds; unlike Loc-A* its route keeps ``route_clearance`` from walls."""
+    with the same route memory (bumps; sightings with a ``sensor``). It is what a route-prior policy does
+    with a zero residual, so it tells what the learned part adds; unlike Loc-A* its route keeps
+    ``route_clearance`` from walls."""
 
     context_size = 0
-    uses_images = False
 
     def __init__(self, inputs: InputConfig, horizon: int = 32, spacing: float = 0.045, bump_radius: float = 0.0,
-                 bump_weight: float = 50.0):
+                 bump_weight: float = 50.0, sensor: ObstacleSensor | None = None):
         if not inputs.uses_route:
             raise ValueError("RouteAgent needs the route cue: model.inputs.condition=relative, route_points > 0")
         if horizon < 1 or spacing <= 0:
             raise ValueError(f"RouteAgent: horizon >= 1 and spacing > 0 required, got {horizon}, {spacing}")
         self.inputs = PolicyInputs(inputs, image_size=16)
         self.horizon, self.spacing = horizon, spacing
-        self.bumps = BumpMemory(self.inputs, bump_radius, bump_weight)
+        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor)
+        self.uses_images = bool(getattr(sensor, "uses_images", False))
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:
         from flona.policies.priors import rotate, route_reference
 
         c, plans = self.inputs.cfg, []
-        for o in observations:
-            cue = self.inputs.route(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal,
-                                    self.bumps.route_grid(o))
+        for o, grid in zip(observations, self.memory.route_grids(observations)):
+            cue = self.inputs.route(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal, grid)
             local = route_reference(torch.from_numpy(cue)[None].double(), c.route_points * c.route_spacing,
                                     self.horizon, self.spacing)
             world = rotate(local, torch.tensor([o.yaw], dtype=torch.float64))[0].numpy() + o.position
@@ -159,7 +121,7 @@ class RouteAgent:
         return plans
 
     def forget(self, key: int) -> None:
-        self.bumps.forget(key)
+        self.memory.forget(key)
 
 
 class FloDiffAgent:
@@ -178,7 +140,7 @@ class FloDiffAgent:
     With ``restart_after_turn`` the context starts anew after a recovery turn, as the off-path training
     samples start at their turned pose.
 
-    ``bump_radius`` > 0 gives route-cue policies a ``BumpMemory``.
+    ``bump_radius`` > 0 (bumps) and a ``sensor`` (sightings) give route-cue policies a ``RouteMemory``.
 
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
     and the policy always runs on batches of exactly ``policy_batch_size`` rows: the plans on observations
@@ -194,7 +156,8 @@ class FloDiffAgent:
 
     def __init__(self, policy, context_size: int = 3, image_size: int = 96, num_samples: int = 30,
                  device: torch.device | str | None = None, policy_batch_size: int = 16,
-                 restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0):
+                 restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0,
+                 sensor: ObstacleSensor | None = None):
         if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
@@ -204,7 +167,7 @@ class FloDiffAgent:
         self.restart_after_turn = restart_after_turn
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
-        self.bumps = BumpMemory(self.inputs, bump_radius, bump_weight)
+        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor)
         self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames
         self._plan_tokens: dict[str, torch.Tensor] = {}  # scene -> (d_model,) floor-plan token
 
@@ -256,8 +219,8 @@ class FloDiffAgent:
         ``flona.data.inputs`` but the images on the CPU. Encodes the new frames (and keeps their tokens)."""
         obs_tokens, current = self._frame_tokens(observations)
         rows = [self.inputs.without_frames(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal,
-                                           route_grid=self.bumps.route_grid(o))
-                for o in observations]
+                                           route_grid=grid)
+                for o, grid in zip(observations, self.memory.route_grids(observations))]
         out = {key: torch.from_numpy(np.stack([r[key] for r in rows])) for key in rows[0] if key != "floor_plan"}
         out["obs_tokens"] = obs_tokens
         source = self.policy.plan_token_source
@@ -295,4 +258,4 @@ class FloDiffAgent:
 
     def forget(self, key: int) -> None:
         self._tokens.pop(key, None)
-        self.bumps.forget(key)
+        self.memory.forget(key)

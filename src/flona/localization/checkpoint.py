@@ -50,6 +50,7 @@ class TrainedLocalizer:
     model: F3LocLocalizer
     image_size: int | None  # side of the square training frames; None if the checkpoint does not say
     table: TableSpec
+    depth_map: str = "floor_plan"  # what its depth labels were cast on (data.depth_map): floor_plan | traversability
 
 
 def load_localizer(path: str | Path | None, device: str | torch.device = "cpu",
@@ -63,4 +64,5 @@ def load_localizer(path: str | Path | None, device: str | torch.device = "cpu",
     model.to(device).eval()
     data = ckpt.get("datamodule_hyper_parameters") or {}
     size = data.get("image_size")
-    return TrainedLocalizer(model, None if size is None else int(size), TableSpec.from_data_hparams(data))
+    return TrainedLocalizer(model, None if size is None else int(size), TableSpec.from_data_hparams(data),
+                            str(data.get("depth_map", "floor_plan")))

@@ -1,7 +1,9 @@
 """Training data of the localizer: single frames with floor-plan depth labels computed on the fly.
 
 Each sample is a dict: ``image`` (3, S, S) float32 (``prepare_image(square="crop")``), ``depth`` (N,)
-float32 metres (floor-plan depth of N columns from the ground-truth pose), ``pose`` (3,) float32
+float32 metres (depth of N columns from the ground-truth pose: to the floor-plan walls, or with
+``depth_map="traversability"`` to the nearest obstacle, furniture included, the labels of an obstacle
+sensor), ``pose`` (3,) float32
 [x, y, yaw] (metres, radians; yaw = atan2(hy - y, hx - x)), ``fov`` () float32 degrees, ``scene`` str.
 """
 
@@ -23,6 +25,8 @@ from flona.localization.depth import floorplan_depths
 from flona.localization.raycast import RayCaster
 from flona.localization.table import RayTable, load_or_build_table
 
+DEPTH_MAPS = ("floor_plan", "traversability")  # what the depth labels are cast on
+
 
 class LocalizerFrames(Dataset):
     """Frames of the ``split`` scenes of the dataset at ``root`` (every ``frame_stride``-th frame, in an order
@@ -33,9 +37,13 @@ class LocalizerFrames(Dataset):
 
     def __init__(self, root: str | Path | FloNaDataset, split: str = "train", image_size: int = 224, columns: int = 40,
                  fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0, frame_stride: int = 1,
-                 max_frames: int | None = None, seed: int = 0, augment: bool = False):
+                 max_frames: int | None = None, seed: int = 0, augment: bool = False,
+                 depth_map: str = "floor_plan"):
         if frame_stride < 1:
             raise ValueError(f"frame_stride must be at least 1, got {frame_stride}")
+        if depth_map not in DEPTH_MAPS:
+            raise ValueError(f"data.depth_map must be one of {list(DEPTH_MAPS)}, got {depth_map!r}")
+        self.depth_map = depth_map
         self.augment = bool(augment)
         self.reader = root if isinstance(root, FloNaDataset) else FloNaDataset(root)
         self.split, self.image_size, self.columns = split, int(image_size), int(columns)
@@ -66,10 +74,12 @@ class LocalizerFrames(Dataset):
         return float(fallback)
 
     def caster(self, name: str) -> RayCaster:
-        """The ray caster of scene ``name`` (built once per process), reaching d_max at the image edges."""
+        """The ray caster of scene ``name`` on its ``depth_map`` (built once per process), reaching d_max at the
+        image edges."""
         if name not in self._casters:
             reach = self.d_max / np.cos(np.radians(self.fovs[name]) / 2) + 0.1
-            self._casters[name] = RayCaster(self.reader.floor_plan(name), self.reader.map_frame(name), reach)
+            walls = self.reader.floor_plan(name) if self.depth_map == "floor_plan" else self.reader.trav_map(name)
+            self._casters[name] = RayCaster(walls, self.reader.map_frame(name), reach)
         return self._casters[name]
 
     def __len__(self) -> int:
@@ -115,7 +125,8 @@ class LocalizerDataModule(L.LightningDataModule):
                  max_train_frames: int | None = None, max_val_frames: int | None = 512, seed: int = 0,
                  table_cache_dir: str | Path | None = None, table_cell: float = 0.1, table_orientations: int = 36,
                  table_max_range: float = 10.0, table_interior_only: bool = False, pin_memory: bool = False,
-                 check: bool = True, frames_per_epoch: int | None = None, augment: bool = False):
+                 check: bool = True, frames_per_epoch: int | None = None, augment: bool = False,
+                 depth_map: str = "floor_plan"):
         super().__init__()
         self.save_hyperparameters()
         check_training_splits(train_split, val_split)
@@ -131,7 +142,7 @@ class LocalizerDataModule(L.LightningDataModule):
     def _frames(self, split: str, max_frames: int | None, augment: bool = False) -> LocalizerFrames:
         h = self.hparams
         return LocalizerFrames(self.dataset, split, h.image_size, h.columns, h.fov, h.d_min, h.d_max, h.frame_stride,
-                               max_frames, h.seed, augment)
+                               max_frames, h.seed, augment, h.depth_map)
 
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit") and self.train_set is None:

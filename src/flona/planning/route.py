@@ -78,17 +78,40 @@ class RouteGrid:
         n = len(self.cells)
         return sp.csr_matrix((weights, (first, second)), shape=(n, n))
 
+    def cells_near(self, points: np.ndarray, radius: float) -> np.ndarray:
+        """(n,) bool: the free cells whose centre lies within ``radius`` metres of any of ``points`` ((K, 2)
+        metres), looked for in a window of cells around each point (cheap for many points)."""
+        points = np.asarray(points, float).reshape(-1, 2)
+        near = np.zeros(len(self.cells), bool)
+        if not len(points):
+            return near
+        reach = int(np.ceil(radius / self.grid.cell)) + 1
+        offsets = np.stack(np.meshgrid(np.arange(-reach, reach + 1), np.arange(-reach, reach + 1), indexing="ij"),
+                           -1).reshape(-1, 2)
+        rows, cols = self.grid.frame.world_to_index(points)
+        cells = np.stack([rows // self.grid.factor, cols // self.grid.factor], -1)[:, None] + offsets[None]  # (K, W, 2)
+        h, w = self.index.shape
+        inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
+        index = np.where(inside, self.index[np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)], -1)
+        found = index >= 0
+        close = ((self.centers[np.where(found, index, 0)] - points[:, None]) ** 2).sum(-1) < radius ** 2
+        near[index[found & close]] = True
+        return near
+
+    def with_penalty(self, extra: np.ndarray) -> "RouteGrid":
+        """A copy whose cells cost ``1 + extra`` ((n,) per free cell, in ``cells`` order) times more on top of
+        their clearance penalty: routes go around costly cells where there is another way and still through
+        them where there is none (the regions stay the same)."""
+        out = copy.copy(self)
+        out.graph = self._graph(self._cell_penalty + np.asarray(extra, float))
+        out._towards = {}
+        return out
+
     def avoiding(self, points: np.ndarray, radius: float, weight: float) -> "RouteGrid":
         """A copy whose cells within ``radius`` metres of ``points`` ((K, 2) metres: obstacles met on the way,
-        such as where the robot bumped) cost ``1 + weight`` times more, so routes go around them where there
-        is another way and still through them where there is none (the regions stay the same)."""
-        points = np.asarray(points, float).reshape(-1, 2)
-        out = copy.copy(self)
-        if len(points):
-            near = (((self.centers[:, None] - points[None]) ** 2).sum(-1) < radius ** 2).any(axis=1)
-            out.graph = self._graph(self._cell_penalty + np.where(near, weight, 0.0))
-            out._towards = {}
-        return out
+        such as where the robot bumped) cost ``1 + weight`` times more (``with_penalty``)."""
+        near = self.cells_near(points, radius)
+        return self.with_penalty(np.where(near, weight, 0.0)) if near.any() else copy.copy(self)
 
     def _predecessors(self, goal: int) -> np.ndarray:
         """(n,) each cell's next cell towards cell ``goal`` (-9999 at the goal and off its region). Kept for the
