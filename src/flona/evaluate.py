@@ -52,7 +52,8 @@ def make_agent(cfg: DictConfig, bench=None):
         with config_errors("model.inputs"):
             inputs = to_dataclass(InputConfig, OmegaConf.to_container(cfg.model.inputs, resolve=True), "model.inputs")
         return RouteAgent(inputs, horizon=int(cfg.data.horizon), spacing=float(cfg.model.normalizer.spacing),
-                          bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor)
+                          bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
+                          look_first_view=ev.get("look_first_view"))
     if cfg.agent != "flodiff":
         raise ConfigError(f"agent must be 'flodiff', 'loc_astar' or 'route', got {cfg.agent!r}")
     read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))

@@ -88,6 +88,20 @@ class LocAStarAgent:
         pass
 
 
+def look_first(plan: np.ndarray, position: np.ndarray, yaw: float, half_view: float, ahead: float = 0.3,
+               step: float = 0.002) -> np.ndarray:
+    """``plan`` ((N, 2) world metres) unless the way it leads (its point ``ahead`` metres along) lies outside the
+    camera's view (more than ``half_view`` radians from the heading): then N steps of ``step`` metres towards
+    it, which turn the robot (its heading follows its motion) so that the next frame looks where it will go."""
+    reach = np.linalg.norm(plan - position, axis=1)
+    target = plan[min(int(np.searchsorted(reach, ahead)), len(plan) - 1)] - position
+    bearing = float(np.arctan2(target[1], target[0]))
+    if np.hypot(*target) < 1e-6 or abs(np.remainder(bearing - yaw + np.pi, 2 * np.pi) - np.pi) <= half_view:
+        return plan
+    direction = np.array([np.cos(bearing), np.sin(bearing)])
+    return position + step * np.arange(1, len(plan) + 1)[:, None] * direction
+
+
 class RouteAgent:
     """The route cue driven as it is, with no network: ``horizon`` steps of ``spacing`` metres along the
     floor-plan route that the policies' route cue is built from (``PolicyInputs``, the same settings),
@@ -98,7 +112,7 @@ class RouteAgent:
     context_size = 0
 
     def __init__(self, inputs: InputConfig, horizon: int = 32, spacing: float = 0.045, bump_radius: float = 0.0,
-                 bump_weight: float = 50.0, sensor: ObstacleSensor | None = None):
+                 bump_weight: float = 50.0, sensor: ObstacleSensor | None = None, look_first_view: float | None = None):
         if not inputs.uses_route:
             raise ValueError("RouteAgent needs the route cue: model.inputs.condition=relative, route_points > 0")
         if horizon < 1 or spacing <= 0:
@@ -107,6 +121,7 @@ class RouteAgent:
         self.horizon, self.spacing = horizon, spacing
         self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor)
         self.uses_images = bool(getattr(sensor, "uses_images", False))
+        self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:
         from flona.policies.priors import rotate, route_reference
@@ -117,6 +132,8 @@ class RouteAgent:
             local = route_reference(torch.from_numpy(cue)[None].double(), c.route_points * c.route_spacing,
                                     self.horizon, self.spacing)
             world = rotate(local, torch.tensor([o.yaw], dtype=torch.float64))[0].numpy() + o.position
+            if self.look_first_view:
+                world = look_first(world, o.position, o.yaw, np.radians(self.look_first_view) / 2)
             plans.append(world)
         return plans
 
