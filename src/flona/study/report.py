@@ -121,14 +121,17 @@ def report_text(cfg: DictConfig, plan: Plan, results: dict, headline: dict, heig
 
 def stages_section(runs: list[tuple[str, int, int, float]], total: dict, plan: Plan) -> str:
     """The last section: per stage (name, jobs, jobs run now, seconds now) and the seconds summed over runs
-    (``total``), then the jobs."""
+    (``total``), then the jobs, by their run dirs relative to the study's folder (``plan.jobs_dir.parent``), so
+    the report names no path of the machine it ran on."""
     rows = [f"| {stage} | {n} | {ran} | {n - ran if stage != 'report' else 0} | {sec / 60:.1f} | "
             f"{total.get(stage, sec) / 60:.1f} |" for stage, n, ran, sec in runs]
-    jobs = [f"- `{job.key}` ({job.entry})" for stage in STAGES for job in plan.stages[stage]]
+    study = plan.jobs_dir.parent
+    jobs = [f"- `{job.run_dir(plan.jobs_dir).relative_to(study)}` ({job.entry})"
+            for stage in STAGES for job in plan.stages[stage]]
     return "\n".join([STAGES_HEADING, "",
                       "| stage | jobs | run now | reused | minutes now | minutes, summed over the runs that ended "
                       "the stage |",
                       "|---|---|---|---|---|---|", *rows, "",
-                      f"Jobs (run dirs under `{plan.jobs_dir}`; each stage's log in "
-                      f"`{plan.jobs_dir.parent / 'logs'}`):",
+                      f"Jobs (run dirs in `{plan.jobs_dir.relative_to(study)}/` and each stage's log in `logs/` "
+                      f"of the study's folder, `study/{study.name}/` in the output dir):",
                       "", *jobs]) + "\n"
