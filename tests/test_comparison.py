@@ -14,21 +14,22 @@ from flona.report import main as report_main
 GOAL = (0.0, 0.0)
 
 
-def _result(scene: str, traj: int, reached: bool, bumps: int = 0) -> EpisodeResult:
-    """An episode from (3, 0) towards the goal: ends at it (reached) or stays 2 m away, ``bumps`` collided states."""
+def _result(scene: str, traj: int, reached: bool, bumps: int = 0, blocked: bool | None = None) -> EpisodeResult:
+    """An episode from (3, 0) towards the goal: ends at it (reached) or stays 2 m away, ``bumps`` collided states;
+    ``blocked``: whether its floor-plan route runs into furniture."""
     end = 0.1 if reached else 2.0
     xs = [3.0] + [3.0] * bumps + [end]
     flags = [0] + [1] * bumps + [0]
     states = np.array([[x, 0.0, x + 0.27, 0.0, f] for x, f in zip(xs, flags)])
-    spec = EpisodeSpec(scene, traj, (3.0, 0.0, math.pi), GOAL, 2.9, expert_path_length=3.0)
+    spec = EpisodeSpec(scene, traj, (3.0, 0.0, math.pi), GOAL, 2.9, expert_path_length=3.0, route_blocked=blocked)
     return EpisodeResult(spec, states, "reached" if reached else "stuck", 0, 3.0 - end, bumps, end)
 
 
-def _run(tmp_path, name: str, outcomes: list[tuple[str, int, bool, int]]):
+def _run(tmp_path, name: str, outcomes: list[tuple], blocked=lambda traj: None):
     run = tmp_path / name
     writer = ResultsWriter(run)
     for scene, traj, reached, bumps in outcomes:
-        writer.add(_result(scene, traj, reached, bumps))
+        writer.add(_result(scene, traj, reached, bumps, blocked(traj)))
     write_metrics(run, compute_metrics(run, name))
     return run
 
@@ -37,11 +38,27 @@ def _run(tmp_path, name: str, outcomes: list[tuple[str, int, bool, int]]):
 PAIRS = [(True, False)] * 10 + [(False, True)] * 2 + [(True, True)] * 3 + [(False, False)]
 
 
-def _pair_runs(tmp_path):
+def _pair_runs(tmp_path, blocked=lambda traj: None):
     keys = [(f"Scene{i % 4}_0", i) for i in range(len(PAIRS))]
-    a = _run(tmp_path, "a", [(s, k, ra, 2) for (s, k), (ra, _) in zip(keys, PAIRS)])
-    b = _run(tmp_path, "b", [(s, k, rb, 0) for (s, k), (_, rb) in zip(keys, PAIRS)])
+    a = _run(tmp_path, "a", [(s, k, ra, 2) for (s, k), (ra, _) in zip(keys, PAIRS)], blocked)
+    b = _run(tmp_path, "b", [(s, k, rb, 0) for (s, k), (_, rb) in zip(keys, PAIRS)], blocked)
     return a, b
+
+
+def test_subsets_of_blocked_and_clear_routes(tmp_path):
+    # the first 8 pairs (A alone wins all of them) have a blocked floor-plan route
+    a, b = _pair_runs(tmp_path, blocked=lambda traj: traj < 8)
+    metrics = json.loads((a / "metrics.json").read_text())
+    sub = metrics["subsets"]
+    assert sub["route_blocked"]["episodes"] == 8 and sub["route_clear"]["episodes"] == 8
+    assert sub["route_blocked"]["sr"]["0.3"]["inf"] == 100.0 and sub["route_clear"]["sr"]["0.3"]["inf"] == 62.5
+    blocked = {(c.tau_d, c.tau_c): c for c in compare_runs(a, b, subset="route_blocked")}
+    clear = {(c.tau_d, c.tau_c): c for c in compare_runs(a, b, subset="route_clear")}
+    assert (blocked[("0.3", "inf")].wins_a, blocked[("0.3", "inf")].wins_b) == (8, 0)
+    assert (clear[("0.3", "inf")].wins_a, clear[("0.3", "inf")].wins_b) == (2, 2)
+    assert "route_blocked" in (a / "metrics.md").read_text()
+    with pytest.raises(ValueError, match="subset must be one of"):
+        compare_runs(a, b, subset="furnished")
 
 
 def test_mcnemar_exact_p():

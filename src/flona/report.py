@@ -20,7 +20,7 @@ from pathlib import Path
 import yaml
 
 from flona.errors import ConfigError, DatasetError, entry_point
-from flona.evaluation.results import interval
+from flona.evaluation.results import SUBSETS, interval
 from flona.io import atomic_write_text
 
 COMMON = ("+experiment=", "ckpt_path=", "data.root=", "hydra.", "evaluation.progress", "pose.checkpoint=")
@@ -96,13 +96,24 @@ def compare_main(argv: list[str]) -> int:
             raise ConfigError(f"not a directory: {d} (give two evaluation run dirs)")
     cells = compare_runs(args.run_a, args.run_b)
     a, b = (_name(d) for d in (args.run_a, args.run_b))
-    text = (headline(cell(cells, args.tau_d, args.tau_c), a, b) + "\n\n"
+    subsets = ""
+    if all(r.get("route_blocked") is not None for r in _records(args.run_a)):
+        subsets = "".join(f"- {name}: " + headline(cell(compare_runs(args.run_a, args.run_b, subset=name),
+                                                        args.tau_d, args.tau_c), a, b) + "\n" for name in SUBSETS)
+        subsets = "\nOn the episodes whose floor-plan route runs into furniture and on the others:\n" + subsets
+    text = (headline(cell(cells, args.tau_d, args.tau_c), a, b) + "\n" + subsets + "\n"
             + f"A = {a} ({args.run_a}), B = {b} ({args.run_b}); differences A - B, 95 % paired bootstrap over the "
             "scenes\n\n" + comparison_table(cells, "A", "B"))
     if args.out:
         atomic_write_text(args.out, text)
     print(text)
     return 0
+
+
+def _records(run_dir: Path) -> list[dict]:
+    from flona.evaluation.results import completed_episodes
+
+    return list(completed_episodes(run_dir).values())
 
 
 def _name(run_dir: Path) -> str:

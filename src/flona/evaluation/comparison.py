@@ -19,7 +19,7 @@ from scipy.stats import binomtest
 from flona.errors import ConfigError
 from flona.evaluation.metrics import (MetricsConfig, cluster_bootstrap, episode_outcomes,
                                       percentile_interval)
-from flona.evaluation.results import METRICS, grid_key, load_results, spl_lengths
+from flona.evaluation.results import METRICS, SUBSETS, grid_key, load_results, spl_lengths
 
 SIGNIFICANCE = 0.05  # a paired ordering holds (or does not) below this p
 
@@ -103,9 +103,11 @@ def _first_mismatch(a: list[dict], b: list[dict], run_a: Path, run_b: Path) -> s
     return None
 
 
-def compare_runs(run_a: str | Path, run_b: str | Path, config: MetricsConfig | None = None) -> list[PairedCell]:
+def compare_runs(run_a: str | Path, run_b: str | Path, config: MetricsConfig | None = None,
+                 subset: str | None = None) -> list[PairedCell]:
     """Every (tau_d, tau_c) cell of A against B, scored by ``config`` (default: as A's metrics.json records,
-    which must match B's). Refuses runs whose episodes differ, naming the first mismatch."""
+    which must match B's), on all episodes or on a ``subset`` (``results.SUBSETS``: route_blocked, route_clear).
+    Refuses runs whose episodes differ, naming the first mismatch."""
     run_a, run_b = Path(run_a), Path(run_b)
     if config is None:
         config = _scoring(run_a)
@@ -119,6 +121,15 @@ def compare_runs(run_a: str | Path, run_b: str | Path, config: MetricsConfig | N
     mismatch = _first_mismatch(records_a, records_b, run_a, run_b)
     if mismatch:
         raise ConfigError(f"{run_a} and {run_b} did not run the same episodes, so they cannot be paired: {mismatch}")
+    if subset is not None:
+        if subset not in SUBSETS:
+            raise ConfigError(f"subset must be one of {list(SUBSETS)}, got {subset!r}")
+        if any(r.get("route_blocked") is None for r in records_a):
+            raise ConfigError(f"the episodes of {run_a} do not say whether their route is blocked (route_blocked): "
+                              "evaluate again to compare subsets")
+        records_a = [r for r in records_a if r["route_blocked"] == SUBSETS[subset]]
+        if not records_a:
+            raise ConfigError(f"no {subset} episodes in {run_a}")
     keys = sorted((r["scene"], r["traj"]) for r in records_a)
     _, sa, pa, ca = _outcomes(run_a, keys, config)
     _, sb, pb, cb = _outcomes(run_b, keys, config)

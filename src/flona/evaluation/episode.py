@@ -37,7 +37,8 @@ END_REASONS = ("reached", "blocked", "path_limit", "replan_limit", "stuck")
 class EpisodeSpec:
     """A test episode: start pose (x, y metres, yaw radians), goal (x, y), the geodesic shortest path length
     (m, on the traversability map dilated by the robot radius: SPL's l), optionally the expert's path ((N, 2)
-    metres, for plots only) and its length (m; ``metrics.spl_length=expert``, the authors' code)."""
+    metres, for plots only) and its length (m; ``metrics.spl_length=expert``, the authors' code), and whether
+    its floor-plan route runs into furniture (``route_blocked``, for the metrics' subsets; no agent reads it)."""
 
     scene: str
     traj: int
@@ -46,6 +47,7 @@ class EpisodeSpec:
     shortest_path_length: float
     expert_path: np.ndarray | None = field(default=None, compare=False, repr=False)
     expert_path_length: float | None = None
+    route_blocked: bool | None = None
 
     def __post_init__(self):
         start, goal = np.asarray(self.start, float), np.asarray(self.goal, float)
@@ -97,6 +99,7 @@ class EpisodeResult:
         s = self.spec
         return {"scene": s.scene, "traj": s.traj, "goal": list(s.goal), "start": list(s.start),
                 "shortest_path_length": s.shortest_path_length, "expert_path_length": s.expert_path_length,
+                "route_blocked": s.route_blocked,
                 "path_length": self.path_length,
                 "collisions": self.collisions, "final_distance": self.final_distance,
                 "end_reason": self.end_reason, "replans": self.replans}

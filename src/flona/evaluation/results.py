@@ -107,16 +107,31 @@ def spl_lengths(records: Sequence[dict], spl_length: str, run_dir: str | Path = 
     return [float(v) for v in lengths]
 
 
+SUBSETS = {"route_blocked": True, "route_clear": False}  # episodes whose floor-plan route runs into furniture
+
+
 def compute_metrics(run_dir: str | Path, method: str = "", config: MetricsConfig | None = None,
                     keys: Iterable[tuple[str, int]] | None = None) -> dict:
-    """The metrics.json dict of the episodes in ``run_dir`` (all, or those of ``keys``), scored by ``config``."""
+    """The metrics.json dict of the episodes in ``run_dir`` (all, or those of ``keys``), scored by ``config``;
+    ``subsets`` holds the same numbers for the episodes whose floor-plan route is blocked by furniture and for
+    the others (where the episodes say, ``route_blocked``)."""
     config = config or MetricsConfig()
-    metric = NavigationMetrics(config)
     # in episode order, whatever order they were written in: float sums then agree to the last digit
     done = sorted(load_results(run_dir, keys), key=lambda rs: (rs[0]["scene"], rs[0]["traj"]))
+    out = {"method": method, **_summary(done, config, run_dir), "metrics_config": config.record()}
+    if done and all(r.get("route_blocked") is not None for r, _ in done):
+        out["subsets"] = {name: _summary([d for d in done if d[0]["route_blocked"] == flag], config, run_dir)
+                          for name, flag in SUBSETS.items()}
+    return out
+
+
+def _summary(done: list[tuple[dict, np.ndarray]], config: MetricsConfig, run_dir: str | Path) -> dict:
+    """Counts, the (tau_d, tau_c) grids with their intervals and mean collisions of (record, states) pairs."""
+    metric = NavigationMetrics(config)
     records = [r for r, _ in done]
-    metric.update([s for _, s in done], [r["goal"] for r in records], spl_lengths(records, config.spl_length, run_dir),
-                  [r["scene"] for r in records])
+    if done:
+        metric.update([s for _, s in done], [r["goal"] for r in records],
+                      spl_lengths(records, config.spl_length, run_dir), [r["scene"] for r in records])
     values = {k: v.double().cpu().numpy() for k, v in metric.compute().items()}
 
     def cells(name: str):
@@ -124,13 +139,13 @@ def compute_metrics(run_dir: str | Path, method: str = "", config: MetricsConfig
                 for i, d in enumerate(config.tau_d)}
 
     per_c = lambda name: {grid_key(c): _number(v) for c, v in zip(config.tau_c, values[name])}  # noqa: E731
-    return {"method": method, "episodes": int(values["episodes"]), "scenes": len({r["scene"] for r in records}),
+    return {"episodes": int(values["episodes"]), "scenes": len({r["scene"] for r in records}),
             "tau_d": list(config.tau_d), "tau_c": [grid_key(c) if math.isinf(c) else int(c) if float(c).is_integer()
                                                   else c for c in config.tau_c],
             **{name: cells(name) for name in ("sr", "spl", "soft_spl", "sr_ci", "spl_ci", "sr_ci_scene",
                                               "spl_ci_scene")},
             "mean_collisions": per_c("mean_collisions"), "mean_collisions_ci": per_c("mean_collisions_ci"),
-            "mean_collisions_tau_d": config.collisions_tau_d, "metrics_config": config.record()}
+            "mean_collisions_tau_d": config.collisions_tau_d}
 
 
 def _number(v):
@@ -162,6 +177,13 @@ def markdown_table(metrics: dict) -> str:
               "| tau_c | " + " | ".join(cs) + " |", "|" + "---|" * (len(cs) + 1),
               "| collisions | " + " | ".join("-" if mean[c] is None else f"{mean[c]:.2f} "
                                              f"{interval(metrics['mean_collisions_ci'][c], 2)}" for c in cs) + " |"]
+    if "subsets" in metrics:
+        sub = metrics["subsets"]
+        lines += ["", f"SR / SPL at tau_d = {d} of the episodes whose floor-plan route runs into furniture "
+                  "(route_blocked) and of the others (route_clear)", "",
+                  "| subset | episodes | " + " | ".join(f"tau_c {c}" for c in cs) + " |", "|" + "---|" * (len(cs) + 2)]
+        lines += [f"| {name} | {m['episodes']} | " + " | ".join(f"{m['sr'][d][c]:.1f} / {m['spl'][d][c]:.1f}"
+                                                                for c in cs) + " |" for name, m in sub.items()]
     return "\n".join(lines) + "\n"
 
 
