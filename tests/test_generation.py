@@ -11,7 +11,7 @@ import pytest
 
 from conftest import world_cfg
 from flona.config import compose
-from flona.data.generation import generate_world, plan_world
+from flona.data.generation import FORMAT_VERSION, generate_world, plan_world
 from flona.data.reader import FloNaDataset
 from flona.data.validate import validate_dataset
 from flona.data.writer import SceneWriter
@@ -35,19 +35,21 @@ def test_world_layout_and_contents(micro_world):
     val = ds.scenes("val")[0]
     assert val.name == "Medium002_0" and ds.recovery_episodes(val.name)  # drawn as the train scenes are
     assert len(ds.test_episodes(val.name)) == 6  # and with evaluation pairs (rollouts during training)
+    rendered, frameless = ds.trajectory_ids(val.name), ds.frameless_ids(val.name)
+    assert set(ds.recovery_episodes(val.name)) <= set(rendered)  # the off-path episodes keep their ids ...
+    assert {p["traj"] for p in ds.test_episodes(val.name)} - set(rendered) == frameless  # ... pairs come after
+    assert frameless and min(frameless) > max(rendered)
     test = ds.scenes("test")[0]
     pairs = ds.test_episodes(test.name)
     # tiny: 6 pairs per test scene; the micro world renders 3 episodes there, the other 3 are pairs only
     assert len(pairs) == 6 and [p["traj"] for p in pairs] == list(range(6))
-    assert ds.trajectory_ids(test.name) == [0, 1, 2]
-    for pair in pairs:
-        if pair["traj"] < 3:
-            traj = ds.trajectory(test.name, pair["traj"])
-            assert np.allclose(pair["goal"], traj[-1, :2]) and np.allclose(pair["start"], traj[0, :2])
-            assert "expert_path" not in pair
-        else:  # a pair without frames carries its expert path from start to goal
-            path = np.asarray(pair["expert_path"])
-            assert np.allclose(path[0], pair["start"]) and np.linalg.norm(path[-1] - pair["goal"]) <= 6 * 0.045
+    assert ds.trajectory_ids(test.name) == [0, 1, 2]  # the episodes, with frames
+    assert ds.trajectory_ids(test.name, frameless=True) == list(range(6)) and ds.frameless_ids(test.name) == {3, 4, 5}
+    for pair in pairs:  # every pair has its expert trajectory; the three beyond the rendered ones have no frames
+        traj = ds.trajectory(test.name, pair["traj"])
+        assert np.allclose(pair["goal"], traj[-1, :2]) and np.allclose(pair["start"], traj[0, :2])
+        assert "expert_path" not in pair
+        assert bool(ds.frame_paths(test.name, pair["traj"])) == (pair["traj"] < 3)
         assert pair["shortest_path_length"] >= np.linalg.norm(np.subtract(pair["goal"], pair["start"])) - 1e-6
         # the geodesic: no longer than the expert's path, which keeps clearance (up to the grids' rounding)
         assert pair["shortest_path_length"] <= pair["expert_path_length"] + 0.05
@@ -112,7 +114,8 @@ def test_format_1_worlds_read_and_are_not_extended(micro_world, tmp_path):
         assert np.array_equal(old_ds.trav_map(s.name), ds.trav_map(s.name))
         assert old_ds.map_dir(s.name).name == s.name
     assert validate_dataset(root) == []
-    with pytest.raises(ValueError, match=r"format 1 .*writes format 2; it still reads as it is;.*overwrite=true"):
+    with pytest.raises(ValueError, match=rf"format 1 .*writes format {FORMAT_VERSION}; it still reads as it is;"
+                                         r".*overwrite=true"):
         generate_world(root, world_cfg(), seed=0, show_progress=False)
 
 

@@ -28,8 +28,10 @@ def test_splits_limit_the_check_and_an_empty_split_is_a_problem(world):
     filename, message = C.empty_split(world)
     problems = validate_dataset(world.root, splits=["val"])
     val_scene = world.ds.scenes("val")[0].name
-    assert [(p.path.name, p.message) for p in problems] == [(filename, message),
-                                                           (val_scene, "no trajectories (traj_<k>/)")]
+    assert [(p.path.name, p.message) for p in problems][:2] == [(filename, message),
+                                                               (val_scene, "no trajectories (traj_<k>/)")]
+    # and the trajectories its evaluation pairs need, those without frames among them
+    assert all(p.path.name.startswith("traj_") or p.path.name == "test_episodes.json" for p in problems[2:])
     assert validate_dataset(world.root, splits=["train"], frames=False) == []
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import json
 import os
+import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -31,6 +33,44 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def create_exclusively(path: str | os.PathLike, data: bytes) -> bool:
+    """Write ``path`` whole unless it exists already: written under a temporary name, then hard-linked into place,
+    which fails when another process got there first (atomic on local and network file systems alike). Returns
+    whether this call created it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        os.link(tmp, path)
+        return True
+    except FileExistsError:
+        return False
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def is_temporary(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a temporary file of ``atomic_write_bytes`` or ``create_exclusively`` (``.<name>.*.tmp``)."""
+    name = Path(path).name
+    return name.startswith(".") and name.endswith(".tmp")
+
+
+def remove_tree(path: str | os.PathLike) -> None:
+    """``shutil.rmtree`` that takes what another process removed meanwhile as removed."""
+    def missing_is_fine(function, target, error) -> None:
+        error = error[1] if isinstance(error, tuple) else error
+        if not isinstance(error, FileNotFoundError):
+            raise error
+
+    if sys.version_info >= (3, 12):
+        shutil.rmtree(path, onexc=missing_is_fine)
+    else:
+        shutil.rmtree(path, onerror=missing_is_fine)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

@@ -21,13 +21,14 @@ from flona.data import layout as L
 from flona.data.episodes import EpisodeConfig, ExpertPlanner, sample_episode, sample_recovery, sample_route_recovery
 from flona.data.writer import SceneWriter, is_complete, write_floor_shapes
 from flona.errors import ConfigError
-from flona.io import atomic_write_json
+from flona.io import create_exclusively, is_temporary, remove_tree
 from flona.planning.route import RouteGrid
 from flona.scenes import SIZE_CLASSES, FurnitureConfig, LayoutConfig, floor_plan, generate_scene, map_frame_for
 from flona.scenes import traversability_map
 from flona.sim.camera import CameraConfig
 
-FORMAT_VERSION = 2  # 2: map folders and files named as in the released data (layout module)
+FORMAT_VERSION = 3  # 2: map folders and files named as in the released data (layout module); 3: every evaluation
+#                    pair has its trajectory file (frameless where never trained on), 3-channel floor plans
 
 
 @dataclass(frozen=True)
@@ -138,7 +139,8 @@ def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, r
                         recovery.append((drawn, expert))
     with SimWorld(spec.camera) as world:
         world.load_scene(scene)
-        for k, episode in enumerate(experts + [r for (r, _), _ in recovery]):
+        rendered = experts + [r for (r, _), _ in recovery]
+        for k, episode in enumerate(rendered):
             traj = episode.as_array()
             frames = [world.render(x, y, yaw) for (x, y), yaw in zip(episode.positions, episode.yaws)]
             n = writer.write_episode(k, traj, frames)
@@ -148,16 +150,21 @@ def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, r
             if report:
                 report(1, n)
     evaluated = task.split in ("val", "test")  # rollouts during training run on the val scenes' pairs
-    if evaluated:  # more evaluation pairs than rendered episodes: start, goal and expert path only
+    frameless = []
+    if evaluated:  # more evaluation pairs than rendered episodes: their expert trajectory without frames
         while len(pairs) < spec.test_pairs_per_scene:
             episode = sample_episode(rng, planner)
-            pairs.append(_pair(len(pairs), episode, planner, with_path=True))
+            k = len(rendered) + len(frameless)  # after every rendered trajectory (the val scenes' off-path ones too)
+            writer.write_trajectory(k, episode.as_array())
+            frameless.append(k)
+            pairs.append(_pair(k, episode, planner))
     writer.write_json(L.SCENE_META_FILE, {
         "name": task.name, "split": task.split, "size_class": task.size_class, "seed": task.seed,
         "area_m2": scene.area, "resolution": frame.resolution, "map_shape": [frame.height, frame.width],
         "camera": dataclasses.asdict(spec.camera), "episodes": dataclasses.asdict(spec.episodes),
         "recovery_trajs": {str(len(experts) + i): {"goal": expert.goal.tolist(), "frames_to_goal": whole}
                            for i, ((_, whole), expert) in enumerate(recovery)},
+        L.FRAMELESS_KEY: frameless,
         "obstacle_band": list(spec.maps.obstacle_band), "scene": scene.to_dict()})
     if evaluated:
         writer.write_json(L.TEST_EPISODES_FILE, pairs[:spec.test_pairs_per_scene])
@@ -165,28 +172,33 @@ def build_scene(root: Path, scenes_dir: str, task: SceneTask, spec: WorldSpec, r
     return {"name": task.name, "side": frame.width, "images": images}
 
 
-def _pair(k: int, episode, planner: ExpertPlanner, with_path: bool = False) -> dict:
-    """A fixed evaluation pair: ``shortest_path_length`` is the geodesic (SPL's l), ``expert_path_length`` the
-    expert's path, longer where it keeps clearance; pairs without a rendered episode carry their expert path
-    (every 6th frame)."""
-    pair = {"traj": k, "start": episode.positions[0].tolist(), "start_yaw": float(episode.yaws[0]),
+def _pair(k: int, episode, planner: ExpertPlanner) -> dict:
+    """A fixed evaluation pair of trajectory ``k`` (``traj_<k>/traj_<k>.npy`` holds the expert's way from start to
+    goal, with frames or without): ``shortest_path_length`` is the geodesic (SPL's l), ``expert_path_length`` the
+    expert's path, longer where it keeps clearance. (Format-2 worlds kept the way of a pair without frames in
+    the pair itself, as ``expert_path``, every 6th position; readers still take it.)"""
+    return {"traj": k, "start": episode.positions[0].tolist(), "start_yaw": float(episode.yaws[0]),
             "goal": episode.positions[-1].tolist(),
             "shortest_path_length": planner.geodesic_length(episode.start, episode.goal),
             "expert_path_length": episode.length}
-    if with_path:
-        pair["expert_path"] = np.round(episode.positions[::6], 4).tolist()
-    return pair
+
+
+def _is_own_temporary(path: Path) -> bool:
+    """A temporary file left beside ``world.json`` while a job writes it."""
+    return is_temporary(path) and path.name.startswith(f".{L.WORLD_FILE}.")
 
 
 def _prepare_root(root: Path, record: dict, overwrite: bool) -> None:
-    """Create ``root`` or check that what is there is this very world (so resuming is safe)."""
+    """Create ``root`` or check that what is there is this very world (so resuming is safe). Jobs that start
+    together on the same ``root`` (the shards of one world) agree: one creates ``world.json``, the others find
+    it and check it."""
     world_file = root / L.WORLD_FILE
-    if root.exists() and any(root.iterdir()):
-        if not world_file.is_file():
-            if not overwrite:
-                raise ConfigError(f"{root} is not empty and holds no {L.WORLD_FILE}: refusing to write a world "
-                                 "there (choose another out_dir, or overwrite=true to replace its contents)")
-        else:
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"out_dir={root} is a file, not a folder: out_dir names the folder to write the world in")
+    data = (json.dumps(record, indent=1, sort_keys=False) + "\n").encode()
+    replaced = False
+    while True:
+        if world_file.is_file():
             found = json.loads(world_file.read_text())
             if found == record:
                 return
@@ -194,12 +206,55 @@ def _prepare_root(root: Path, record: dict, overwrite: bool) -> None:
                 raise ValueError(f"{root} holds a world in format {found.get('format')} ({world_file}), this flona "
                                  f"writes format {record['format']}; it still reads as it is; to resume or extend "
                                  "it, regenerate it with overwrite=true (or choose another out_dir)")
-            if not overwrite:
+            if not overwrite or replaced:
                 raise ConfigError(f"{root} holds a world made with other parameters ({world_file}); choose another "
-                                 "out_dir or pass overwrite=true to replace it")
-        shutil.rmtree(root)
-    root.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(world_file, record)
+                                  "out_dir or pass overwrite=true to replace it")
+            shutil.rmtree(root)
+            replaced = True
+        elif root.is_dir() and any(not _is_own_temporary(p) for p in root.iterdir()):
+            if world_file.is_file():  # another job created it meanwhile
+                continue
+            if not overwrite or replaced:
+                raise ConfigError(f"{root} is not empty and holds no {L.WORLD_FILE}: refusing to write a world "
+                                  "there (choose another out_dir, or overwrite=true to replace its contents)")
+            shutil.rmtree(root)
+            replaced = True
+        root.mkdir(parents=True, exist_ok=True)
+        if create_exclusively(world_file, data):
+            return
+
+
+def world_progress(root: str | Path, world: DictConfig | WorldSpec, seed: int) -> tuple[int, int]:
+    """(complete scenes, planned scenes) of the world ``world`` at ``root``."""
+    tasks = plan_world(world, seed)
+    scenes_dir = L.scenes_dir_name(len(tasks))
+    return sum(is_complete(Path(root), scenes_dir, t.split, t.name) for t in tasks), len(tasks)
+
+
+def _finish_world(root: Path, scenes_dir: str, tasks: list[SceneTask]) -> bool:
+    """Once every scene of the world is complete (checked on disk, whoever built them): write the world-level
+    files and remove the staging folder; returns whether the world is complete. Safe when several jobs finish
+    at once: the files are computed from the scenes, so they write the same bytes, each renamed into place."""
+    if not all(is_complete(root, scenes_dir, t.split, t.name) for t in tasks):
+        return False
+    write_floor_shapes(root, {t.name: _map_side(root, t.name) for t in tasks})
+    staging = root / L.STAGING_DIR
+    if staging.exists():
+        remove_tree(staging)
+    return True
+
+
+def check_shards(shards, shard) -> tuple[int, int]:
+    """``shards`` (>= 1) and ``shard`` (0 .. shards-1) as ints, or a ConfigError naming them."""
+    for key, value in (("shards", shards), ("shard", shard)):
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ConfigError(f"{key} must be an integer, got {value!r}")
+    if shards < 1:
+        raise ConfigError(f"shards must be at least 1, got {shards}")
+    if not 0 <= shard < shards:
+        raise ConfigError(f"shard must lie in 0 .. shards-1 = 0 .. {shards - 1}, got {shard} (a multirun over every "
+                          f"shard: shard=$(seq -s, 0 {shards - 1}))")
+    return shards, shard
 
 
 def _worker(args):
@@ -208,18 +263,28 @@ def _worker(args):
 
 
 def generate_world(root: str | Path, world: DictConfig, seed: int = 0, workers: int = 1, overwrite: bool = False,
-                   show_progress: bool = True) -> dict:
-    """Generate (or finish generating) the world ``world`` at ``root``; returns a summary dict."""
+                   show_progress: bool = True, shards: int = 1, shard: int = 0) -> dict:
+    """Generate (or finish generating) the world ``world`` at ``root``; returns a summary dict.
+
+    With ``shards`` > 1 this call builds only its slice of the scenes (every ``shards``-th of ``plan_world``'s
+    list, from number ``shard``), for jobs that build one world together (``python -m flona.generate -m
+    shards=K shard=0,...,K-1``); whichever job finds every scene complete when it ends writes the world-level
+    files, so the world is complete when the last job ends, byte for byte the world one process makes."""
     root = Path(root)
+    shards, shard = check_shards(shards, shard)
+    if overwrite and shards > 1:
+        raise ConfigError("overwrite=true replaces the world at out_dir, which the other shards are writing: "
+                          "remove it first (or run one command with overwrite=true), then start the shards")
     spec = WorldSpec.from_config(world)
     tasks = plan_world(spec, seed)
     scenes_dir = L.scenes_dir_name(len(tasks))
     _prepare_root(root, {"format": FORMAT_VERSION, "seed": int(seed),
                          "world": OmegaConf.to_container(world, resolve=True)}, overwrite)
-    todo = [t for t in tasks if not is_complete(root, scenes_dir, t.split, t.name)]
+    mine = tasks[shard::shards]
+    todo = [t for t in mine if not is_complete(root, scenes_dir, t.split, t.name)]
     total_images, start = 0, time.perf_counter()
-    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="scene", disable=not show_progress,
-               desc=f"world {spec.name}")
+    desc = f"world {spec.name}" + (f" shard {shard}/{shards}" if shards > 1 else "")
+    bar = tqdm(total=len(mine), initial=len(mine) - len(todo), unit="scene", disable=not show_progress, desc=desc)
     counts = {"episodes": 0, "images": 0}
 
     def report(episodes: int, images: int) -> None:
@@ -254,13 +319,11 @@ def generate_world(root: str | Path, world: DictConfig, seed: int = 0, workers: 
                                 break
     finally:
         bar.close()
-    shapes = {t.name: _map_side(root, t.name) for t in tasks}
-    write_floor_shapes(root, shapes)
-    staging = root / L.STAGING_DIR
-    if staging.exists():
-        shutil.rmtree(staging)
+    complete = _finish_world(root, scenes_dir, tasks)
     return {"root": str(root), "scenes": len(tasks), "generated": len(todo), "images": total_images,
-            "seconds": time.perf_counter() - start}
+            "seconds": time.perf_counter() - start, "shard": shard, "shards": shards, "shard_scenes": len(mine),
+            "complete": complete,
+            "complete_scenes": sum(is_complete(root, scenes_dir, t.split, t.name) for t in tasks)}
 
 
 def _map_side(root: Path, name: str) -> int:

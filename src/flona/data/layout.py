@@ -9,7 +9,11 @@
 That is the naming of the released data (which has only ``train`` and ``test``; generated worlds add ``val``): the map folder of floor 0 carries no floor suffix. Readers also
 accept ``floor_trav_test_<floor>_modified_8bit.png`` (the name the authors' scripts ask for) and, for floor 0,
 a ``<Scene>_0`` folder (worlds written in format 1, before flona followed the released naming).
-Generated worlds add ``scene.json`` and ``test_episodes.json`` per scene and ``world.json`` at the root.
+Generated worlds add ``scene.json`` and ``test_episodes.json`` per scene and ``world.json`` at the root. Since
+format 3 every evaluation pair of ``test_episodes.json`` has its expert trajectory ``traj_<k>/traj_<k>.npy``; the
+pairs that are never trained on have no frames, and ``scene.json`` lists them under ``trajs_without_frames``.
+A copy resized for training (``python -m flona.data.resize``) carries ``resized.json`` at its root instead of
+``world.json``.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ SCENE_META_FILE = "scene.json"
 TEST_EPISODES_FILE = "test_episodes.json"
 WORLD_FILE = "world.json"
 STAGING_DIR = ".staging"  # scenes being written; renamed into place when complete
+RESIZED_FILE = "resized.json"  # root of a resized copy: its source and image size
+FRAMELESS_KEY = "trajs_without_frames"  # scene.json: ids of the trajectories that have no frames
 
 _SCENE_NAME = re.compile(r"(?P<base>.+)_(?P<floor>\d+)")
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 from dataclasses import dataclass
 from functools import cached_property
@@ -65,6 +66,7 @@ class FloNaDataset:
             for d in sorted((self.root / self.scenes_dir / split).glob("*")):
                 if d.is_dir():
                     self._scenes[d.name] = SceneEntry(d.name, split, d)
+        self._frameless: dict[str, frozenset[int]] = {}
         self.holdout = tuple(holdout)
         for name in self.holdout:
             entry = self._scenes.get(name)
@@ -93,9 +95,33 @@ class FloNaDataset:
         return self._scenes[name]
 
     # --- trajectories and frames -------------------------------------------------------------
-    def trajectory_ids(self, name: str) -> list[int]:
-        ids = [int(m.group(1)) for d in self.scene(name).dir.iterdir() if (m := re.fullmatch(r"traj_(\d+)", d.name))]
-        return sorted(ids)
+    def trajectory_ids(self, name: str, frameless: bool = False) -> list[int]:
+        """Ids of the scene's episodes: trajectories with their frames, which is what training, the localizer and
+        the frame checks read. ``frameless=True`` adds the trajectories that have no frames (generated worlds
+        since format 3: the expert way of every evaluation pair that is never trained on, listed in
+        ``scene.json`` under ``trajs_without_frames``; the released data has none)."""
+        with os.scandir(self.scene(name).dir) as entries:
+            ids = sorted(int(m.group(1)) for d in entries if (m := re.fullmatch(r"traj_(\d+)", d.name)) and d.is_dir())
+        if frameless:
+            return ids
+        without = self.frameless_ids(name)
+        return [k for k in ids if k not in without]
+
+    def frameless_ids(self, name: str) -> frozenset[int]:
+        """Ids of the scene's trajectories without frames (``scene.json``'s ``trajs_without_frames``; none in the
+        released data or in worlds of format 2 and older). Never sampled for training: they lie in val and test
+        scenes only, and ``trajectory_ids`` leaves them out unless asked."""
+        if name not in self._frameless:
+            listed = (self.scene_meta(name) or {}).get(L.FRAMELESS_KEY, [])
+            try:
+                self._frameless[name] = frozenset(int(k) for k in listed)
+            except (TypeError, ValueError):
+                raise DatasetError(f"{self.scene(name).dir / L.SCENE_META_FILE}: {L.FRAMELESS_KEY} must be a list of "
+                                   f"trajectory ids, got {listed!r}") from None
+        return self._frameless[name]
+
+    def has_frames(self, name: str, k: int) -> bool:
+        return k not in self.frameless_ids(name)
 
     def trajectory_path(self, name: str, k: int) -> Path:
         return L.traj_file(self.scene(name).dir, k)
@@ -235,5 +261,7 @@ class FloNaDataset:
         return {int(k): v for k, v in (self.scene_meta(name) or {}).get("recovery_trajs", {}).items()}
 
     def test_episodes(self, name: str) -> list[dict] | None:
-        """Fixed evaluation pairs ``[{traj, start, start_yaw, goal, shortest_path_length}]`` or None."""
+        """Fixed evaluation pairs ``[{traj, start, start_yaw, goal, shortest_path_length, expert_path_length}]``
+        or None; pair ``traj`` k has its expert trajectory in ``traj_<k>/traj_<k>.npy`` (format 3; a format-2
+        pair without frames carries it as ``expert_path`` instead)."""
         return self._json(name, L.TEST_EPISODES_FILE)

@@ -196,7 +196,7 @@ def validate_dataset(root: str | Path, quick: bool = False, show_progress: bool 
     if not scenes and splits is None:
         problems.append(Problem(root / ds.scenes_dir, "no scenes in train/ or test/"))
     for split in splits or ():
-        if not any(ds.trajectory_ids(s.name) for s in ds.scenes(split)):
+        if not any(_episode_ids(ds, s.name)[0] for s in ds.scenes(split)):
             problems.append(Problem(root / ds.scenes_dir / split, f"the {split} split has no episodes"))
     headers: list[tuple[Path, PngHeader]] = []
     for entry in tqdm(scenes, desc="validating", unit="scene", disable=not show_progress):
@@ -214,12 +214,60 @@ def validate_dataset(root: str | Path, quick: bool = False, show_progress: bool 
         plan = entry.dir / L.FLOOR_PLAN_FILE
         if plan.exists():
             problems += [p for p in [_map(plan)[1]] if p]
-        ids = ds.trajectory_ids(entry.name)
+        ids, frameless, p = _episode_ids(ds, entry.name)
+        problems += [p] if p else []
         if not ids:
             problems.append(Problem(entry.dir, "no trajectories (traj_<k>/)"))
         for k in ids:
             problems += _check_trajectory(ds, entry.name, k, trav, frame, quick, frames, headers)
+        for k in sorted(frameless):
+            problems += _check_frameless(ds, entry.name, k, trav, frame)
+        problems += _check_pairs(ds, entry.name)
     return problems + _odd_frames(headers)
+
+
+def _episode_ids(ds: FloNaDataset, name: str) -> tuple[list[int], frozenset[int], Problem | None]:
+    """(ids of the trajectories with frames, ids of those without, the problem reading them or None)."""
+    try:
+        return ds.trajectory_ids(name), ds.frameless_ids(name), None
+    except DatasetError as exc:  # an unreadable scene.json: every trajectory is taken to have frames
+        return ds.trajectory_ids(name, frameless=True), frozenset(), Problem(ds.scene(name).dir, str(exc))
+
+
+def _check_frameless(ds: FloNaDataset, name: str, k: int, trav, frame) -> list[Problem]:
+    """A trajectory that ``scene.json`` lists as having no frames: its file is checked, and frames are not there."""
+    folder = L.traj_dir(ds.scene(name).dir, k)
+    if not folder.is_dir():
+        return [Problem(folder, f"listed in {L.SCENE_META_FILE} ({L.FRAMELESS_KEY}) but missing")]
+    problems = _check_trajectory(ds, name, k, trav, frame, quick=True, frames=False, headers=[])
+    present = ds.frame_paths(name, k)
+    if present:
+        problems.append(Problem(folder, f"{len(present)} frame(s) in a trajectory that {L.SCENE_META_FILE} lists "
+                                        f"as having none ({L.FRAMELESS_KEY})"))
+    return problems
+
+
+def _check_pairs(ds: FloNaDataset, name: str) -> list[Problem]:
+    """Every evaluation pair of ``test_episodes.json`` has the expert trajectory evaluation reads: its
+    ``traj_<k>/traj_<k>.npy`` (format 3), or an ``expert_path`` in the pair (format 2)."""
+    path = ds.scene(name).dir / L.TEST_EPISODES_FILE
+    try:
+        pairs = ds.test_episodes(name)
+    except DatasetError as exc:
+        return [Problem(path, str(exc).replace(f" {path}", "", 1))]
+    if pairs is None:
+        return []
+    if not isinstance(pairs, list):
+        return [Problem(path, f"expected a list of start/goal pairs, got {type(pairs).__name__}")]
+    problems = []
+    for i, pair in enumerate(pairs):
+        k = pair.get("traj") if isinstance(pair, dict) else None
+        if not isinstance(k, int) or isinstance(k, bool):
+            problems.append(Problem(path, f"pair {i}: no trajectory id (\"traj\": <k>)"))
+        elif "expert_path" not in pair and not ds.trajectory_path(name, k).is_file():
+            problems.append(Problem(path, f"pair {i}: no trajectory file {L.traj_file(Path(), k)} for its expert "
+                                          "way (evaluation reads it)"))
+    return problems
 
 
 @entry_point
@@ -229,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="read image headers instead of decoding the frames")
     args = parser.parse_args(argv)
     if not Path(args.root).is_dir():
-        raise DatasetError(f"dataset root not found: {args.root}")
+        raise DatasetError(f"dataset root {args.root} is a file, not a folder (the folder that holds scenes_<N>/ and "
+                           "trav_maps/)" if Path(args.root).exists() else f"dataset root not found: {args.root}")
     problems = validate_dataset(args.root, quick=args.quick, show_progress=sys.stderr.isatty())
     for p in problems:
         print(p)
