@@ -11,6 +11,7 @@ folder that exists. Nothing is run.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import re
 import shlex
@@ -30,6 +31,16 @@ LINK = re.compile(r"!?\[[^\]\n]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
 ENV_PREFIX = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*=")
 TRAILING_COMMENT = re.compile(r"\s+#\s.*$")
 FILE_ARGUMENT = re.compile(r"^(notebooks|benchmarks|docs|tests|src)/\S+\.(ipynb|py|md)$")
+
+
+@functools.lru_cache(maxsize=None)
+def compose_error(config_name: str, overrides: tuple[str, ...]) -> str | None:
+    """Why ``compose(config_name, overrides)`` fails, or None (pages repeat commands: each is composed once)."""
+    try:
+        compose(config_name, list(overrides))
+    except Exception as exc:  # noqa: BLE001  (Hydra's composition errors are of several kinds)
+        return f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+    return None
 
 
 def make_targets() -> set[str]:
@@ -109,11 +120,8 @@ def check_command(line: str) -> str | None:
         if spec is None:
             return f"no module {module}"
         if module in HYDRA_ENTRY_POINTS:
-            try:
-                compose(HYDRA_ENTRY_POINTS[module], hydra_overrides(rest))
-            except Exception as exc:  # noqa: BLE001  (Hydra's composition errors are of several kinds)
-                return f"{module} refuses its overrides: {type(exc).__name__}: {str(exc).splitlines()[0]}"
-            return None
+            why = compose_error(HYDRA_ENTRY_POINTS[module], tuple(hydra_overrides(rest)))
+            return None if why is None else f"{module} refuses its overrides: {why}"
         if module.startswith("flona") and spec.origin:
             unknown = _options_defined(Path(spec.origin), rest)
             return f"{module} has no option {unknown}" if unknown else None
@@ -132,14 +140,30 @@ def _prose(markdown: str) -> str:
     return re.sub(r"`[^`\n]*`", "", FENCE.sub("", markdown))
 
 
+def anchors(markdown: str) -> set[str]:
+    """The anchors of a page's headings, as GitHub makes them (lower case, punctuation dropped, spaces to
+    hyphens, repeats numbered)."""
+    seen: dict[str, int] = {}
+    for heading in re.findall(r"^#{1,6}\s+(.+?)\s*#*$", FENCE.sub("", markdown), re.M):
+        slug = re.sub(r"[^\w\- ]", "", heading.lower()).replace(" ", "-")
+        seen[slug] = seen.get(slug, -1) + 1
+        if seen[slug]:
+            seen[f"{slug}-{seen[slug]}"] = 0
+    return set(seen)
+
+
 def check_links(markdown: str, base: Path) -> list[str]:
     problems = []
     for target in LINK.findall(_prose(markdown)):
-        if re.match(r"^[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
-            continue  # a URL (http:, mailto:) or an anchor of the page itself
-        path = target.split("#", 1)[0]
-        if not (base / path).exists():
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target):
+            continue  # a URL (http:, mailto:)
+        path, _, anchor = target.partition("#")
+        if path and not (base / path).exists():
             problems.append(f"link to {target}: no such file")
+        elif anchor and (not path or path.endswith(".md")):
+            page = markdown if not path else (base / path).read_text(encoding="utf-8")
+            if anchor not in anchors(page):
+                problems.append(f"link to {target}: no heading #{anchor} there")
     return problems
 
 
@@ -169,14 +193,15 @@ def _page(*lines: str, prose: str = "") -> str:
 
 
 def test_the_checker_accepts_good_commands_and_links(tmp_path):
-    (tmp_path / "other.md").write_text("# other\n")
+    (tmp_path / "other.md").write_text("# other\n\n## The `section`, at last\n\n## Section\n\n## Section\n")
     page = _page("python -m flona.train +experiment=loc_gt trainer.max_epochs=2   # a comment",
                  ".venv/bin/python -m flona.evaluate +experiment=loc_gt ckpt_path=<run>/checkpoints/last.ckpt",
                  "python -m flona.train -m +experiment=naive,loc_gt seed=0,1 hydra/launcher=local_parallel",
                  "HYDRA_FULL_ERROR=1 python -m flona.study study=smoke \"study.noise_levels=[0.2,0.4]\"",
                  "python -m flona.report compare RUN_A RUN_B --out x.md", "make test", "make study STUDY=smoke",
                  "python benchmarks/replan_latency.py --ckpt <ckpt> --samples 2", "tensorboard --logdir outputs",
-                 prose="See [the other page](other.md#section), [the site](https://example.org) and [here](#top).")
+                 prose="See [the other page](other.md#the-section-at-last), [its third](other.md#section-1), "
+                        "[the site](https://example.org) and [this page](#a-page).")
     assert check_markdown(page, tmp_path) == []
 
 
@@ -199,11 +224,15 @@ def test_the_checker_fails_on_a_broken_command(line, why, tmp_path):
 
 def test_the_checker_fails_on_a_broken_link(tmp_path):
     (tmp_path / "figures").mkdir()
-    page = _page("make test", prose="A [missing page](missing.md), ![a missing figure](figures/nope.png) and "
-                                    "[one in a folder above](../nowhere/x.md#part); `[not a link](code.md)`.")
+    (tmp_path / "other.md").write_text("# Other\n\n## Its part\n")
+    page = _page("make test", prose="A [missing page](missing.md), ![a missing figure](figures/nope.png), "
+                                    "[one in a folder above](../nowhere/x.md#part), [a missing heading](other.md#part), "
+                                    "[one here](#nowhere); `[not a link](code.md)`, [fine](other.md#its-part).")
     assert check_markdown(page, tmp_path) == ["link to missing.md: no such file",
                                               "link to figures/nope.png: no such file",
-                                              "link to ../nowhere/x.md#part: no such file"]
+                                              "link to ../nowhere/x.md#part: no such file",
+                                              "link to other.md#part: no heading #part there",
+                                              "link to #nowhere: no heading #nowhere there"]
 
 
 def test_the_checker_fails_on_a_path_of_this_machine(tmp_path):
