@@ -226,8 +226,9 @@ def test_the_checker_fails_on_a_broken_link(tmp_path):
     (tmp_path / "figures").mkdir()
     (tmp_path / "other.md").write_text("# Other\n\n## Its part\n")
     page = _page("make test", prose="A [missing page](missing.md), ![a missing figure](figures/nope.png), "
-                                    "[one in a folder above](../nowhere/x.md#part), [a missing heading](other.md#part), "
-                                    "[one here](#nowhere); `[not a link](code.md)`, [fine](other.md#its-part).")
+                                    "[one in a folder above](../nowhere/x.md#part), "
+                                    "[a missing heading](other.md#part), [one here](#nowhere); "
+                                    "`[not a link](code.md)`, [fine](other.md#its-part).")
     assert check_markdown(page, tmp_path) == ["link to missing.md: no such file",
                                               "link to figures/nope.png: no such file",
                                               "link to ../nowhere/x.md#part: no such file",
