@@ -34,8 +34,7 @@ evaluation:
     #                       network (a trained obstacle-depth network: +experiment=obstacle_depth)
     checkpoint: null      # sensor=network: <obstacle_depth run>/checkpoints/last.ckpt
     columns: 40           # sensor=oracle: image columns with a distance each (a network: its own)
-    fov: null             # sensor=oracle: degrees; null: the camera's
-    max_range: 3.0        # metres: nearer distances are obstacles
+    fov: null             # sensor=oracle: degrees; null: the camera's (sightings count within model.inputs.seen_range)
   num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default: on the
   #                         same 240 pairs 2 gave the SR of 8, 91.7 % [87.5, 94.5], with GT pose and 88.3 [83.7, 91.8]
   #                         vs 86.2 [81.3, 90.0] % at 0.3 m of pose noise, in 0.68 of the time; evaluation_time.py)

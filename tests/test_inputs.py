@@ -345,3 +345,53 @@ def test_sightings_send_the_route_around_furniture_before_the_robot_reaches_it(t
     (grid,) = fresh.route_grids([_observation(plan, frame, np.array([-1.0, -1.0]), 0.0, goal, new_episode=True)])
     assert grid is None and sensor.distances([_observation(plan, frame, np.array([-1.0, -1.0]), 0.0, goal)]
                                              ).min() < 3.0  # the wall at x = 0 is seen, and left out
+
+
+def test_perfect_sightings_from_past_poses_and_the_seen_route_map(two_rooms):
+    """Training's sightings (rays on the traversability map from past poses): the box is seen, the plan's own
+    walls left out; planned on what was seen alone (route_map=seen) the walls count too."""
+    import dataclasses
+
+    plan, frame = two_rooms
+    trav = plan.copy()
+    box = frame.world_to_index(np.array([[-1.6, -1.3], [-1.3, -0.7]]))
+    trav[box[0][0]:box[0][1], box[1][0]:box[1][1]] = 0
+    inputs = PolicyInputs(dataclasses.replace(RELATIVE, seen_every=16), image_size=32)
+    towards_box = inputs.seen_from("A_0", trav, frame, np.array([[-2.8, -1.0, 0.0]]), fov=45.0)
+    on_box = np.abs(towards_box[:, 0] + 1.6) < 0.05  # its near face (the outer columns pass it, to the wall)
+    assert on_box.sum() >= 20 and np.abs(towards_box[on_box, 1] + 1.0).max() < 0.31
+    assert inputs.sighting_penalty("A_0", plan, frame, towards_box).any()
+    towards_wall = inputs.seen_from("A_0", trav, frame, np.array([[-2.8, -1.0, np.pi]]), fov=45.0)
+    assert len(towards_wall) > 0 and not inputs.sighting_penalty("A_0", plan, frame, towards_wall).any()
+    seen_only = PolicyInputs(dataclasses.replace(RELATIVE, route_map="seen"), image_size=32)
+    assert seen_only.sighting_penalty("A_0", plan, frame, towards_wall).any()  # no plan: the wall is news
+    # with nothing seen the seen map's route runs straight through the wall at x = 0, the plan's through the door
+    start, goal = np.array([-1.0, -1.0]), np.array([1.0, -1.0])
+    straight = seen_only.route("A_0", plan, frame, start, 0.0, goal) * 2.0
+    assert np.abs(straight[:4, 1]).max() < 0.03
+    assert np.abs(inputs.route("A_0", plan, frame, start, 0.0, goal)[:4, 1] * 2.0).max() > 0.3
+    with pytest.raises(ValueError, match="route_map"):
+        InputConfig(condition="relative", route_map="walls")
+
+
+def test_training_route_cues_go_round_what_was_seen_on_the_way(micro_world):
+    from flona.data.reader import FloNaDataset
+    from flona.data.segments import SegmentConfig, SegmentSampler
+
+    ds = FloNaDataset(micro_world)
+    plain = SegmentSampler(ds, SegmentConfig(horizon=8, image_size=32, inputs=RELATIVE))
+    import dataclasses
+
+    seen = SegmentSampler(ds, SegmentConfig(horizon=8, image_size=32,
+                                            inputs=dataclasses.replace(RELATIVE, seen_every=16)))
+    scene = ds.scenes("val")[0].name  # the micro world's furniture is in view there
+    changed = 0
+    for k in ds.trajectory_ids(scene)[:3]:
+        T = len(ds.trajectory(scene, k))
+        for t in range(0, T - 2, 16):
+            a = plain.sample(scene, k, t, T - 1, images=False)["route"]
+            b = seen.sample(scene, k, t, T - 1, images=False)["route"]
+            changed += not np.allclose(a, b)
+            if t == 0 and seen.seen_route_grid(scene, k, 0) is None:
+                assert np.allclose(a, b)  # nothing seen yet: the plan's own cue
+    assert changed > 0

@@ -52,6 +52,14 @@ inputs:                  # how flona.data.inputs.PolicyInputs builds the inputs,
   route_clearance: 0.1   # metres beyond it kept from walls where there is room
   route_cell: 0.05       # metres
   look_ahead: 0.27       # metres: heading point ahead of the pose where the data has none (rollouts)
+  route_map: floor_plan  # the route is planned on: floor_plan | seen (what the camera saw alone: Loc-Diff)
+  seen_every: 0          # training: the route cue also goes round what a perfect sensor saw from every
+  #                        seen_every-th past frame of the episode (16: the rollout's re-plans; 0: not)
+  seen_columns: 40       # sightings (training: rays on the traversability map; rollouts: evaluation.obstacles)
+  seen_range: 3.0        #   metres: a ray meeting something nearer is a sighting
+  seen_radius: 0.25      #   route cells this close to a sighting cost 1 + seen_weight times more
+  seen_weight: 50.0
+  wall_margin: 0.1       #   sightings this close to a floor-plan wall are the plan's own (left out)
 action_prior: route      # the chunk denoised is the residual to: route (the floor-plan route cue, steps of
 #                          normalizer.spacing) | goal (the straight line to the goal) | none (the paper: the chunk)
 diffusion:

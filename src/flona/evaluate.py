@@ -25,15 +25,12 @@ def make_sensor(cfg: DictConfig, bench):
         return None
     if o.sensor not in ("oracle", "network"):
         raise ConfigError(f"evaluation.obstacles.sensor must be none, oracle or network, got {o.sensor!r}")
-    if not o.max_range > 0 or o.columns < 1:
-        raise ConfigError(f"evaluation.obstacles: max_range > 0 and columns >= 1 required, got {o.max_range}, "
-                          f"{o.columns}")
+    if o.columns < 1:
+        raise ConfigError(f"evaluation.obstacles.columns must be >= 1, got {o.columns}")
     if o.sensor == "network":
-        return NetworkObstacles(o.checkpoint, float(o.max_range), cfg.evaluation.device,
-                                key="evaluation.obstacles.checkpoint")
+        return NetworkObstacles(o.checkpoint, cfg.evaluation.device, key="evaluation.obstacles.checkpoint")
     fov = bench.camera.fov if o.fov is None else float(o.fov)
-    return OracleObstacles({name: (a.trav_map, a.frame) for name, a in bench.scenes.items()}, fov,
-                           int(o.columns), float(o.max_range))
+    return OracleObstacles({name: (a.trav_map, a.frame) for name, a in bench.scenes.items()}, fov, int(o.columns))
 
 
 def make_agent(cfg: DictConfig, bench=None):

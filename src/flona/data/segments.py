@@ -63,6 +63,7 @@ class SegmentSampler:
         self.inputs = PolicyInputs(cfg.inputs, cfg.image_size)
         self._trajs: dict[tuple[str, int], np.ndarray] = {}
         self._maps: dict[str, tuple[np.ndarray, object]] = {}
+        self._obstacles: dict[str, tuple[np.ndarray, float]] = {}  # scene -> (traversability map, camera fov)
         self.recovery: dict[tuple[str, int], dict] = {}  # off-path episode -> its goal and frames to it
 
     def episodes(self, split: str) -> list[tuple[str, int]]:
@@ -90,6 +91,23 @@ class SegmentSampler:
         if scene not in self._maps:
             self._maps[scene] = (self.ds.floor_plan(scene), self.ds.map_frame(scene))
         return self._maps[scene]
+
+    def seen_route_grid(self, scene: str, k: int, t: int):
+        """The route grid of sample (scene, k, t) going round what a perfect sensor saw from frames t,
+        t - seen_every, ... of the episode (``inputs.seen_every``; None when it is 0 or nothing was seen)."""
+        every = self.inputs.cfg.seen_every
+        if not (every and self.inputs.cfg.uses_route):
+            return None
+        if scene not in self._obstacles:
+            meta = self.ds.scene_meta(scene) or {}
+            self._obstacles[scene] = (self.ds.trav_map(scene), float(meta.get("camera", {}).get("fov", 45.0)))
+        trav, fov = self._obstacles[scene]
+        plan, frame = self.scene_map(scene)
+        traj = self.trajectory(scene, k)
+        frames = np.arange(t, -1, -every)[::-1]
+        poses = np.column_stack([traj[frames, :2], trajectory_yaws(traj[frames])])
+        penalty = self.inputs.sighting_penalty(scene, plan, frame, self.inputs.seen_from(scene, trav, frame, poses, fov))
+        return self.inputs.route_grid(scene, plan, frame).with_penalty(penalty) if penalty.any() else None
 
     def draw_indices(self, rng: np.random.Generator, length: int, recovery: dict | None = None) -> tuple[int, int]:
         """(t, goal index) with the goal between min and max offset ahead of t, inside the episode. An
@@ -139,7 +157,8 @@ class SegmentSampler:
         plan, frame = self.scene_map(scene)
         shift = np.zeros(2) if pose_offset is None else np.asarray(pose_offset, np.float64)
         sample = self.inputs.without_frames(scene, plan, frame, traj[t, :2] + shift, yaw, goal,
-                                            heading_point=traj[t, 2:4] + shift)
+                                            heading_point=traj[t, 2:4] + shift,
+                                            route_grid=self.seen_route_grid(scene, k, t))
         if images:
             context = [max(i, 0) for i in range(t - self.cfg.context_size, t + 1)]
             sample["obs_images"] = np.stack([self.inputs.frame(self.ds.frame(scene, k, i)) for i in context])

@@ -12,7 +12,7 @@ from flona.localization.filter import HistogramFilter, TableMatcher, relative_mo
 from flona.localization.metrics import pose_errors, recall, sequential_success
 from flona.localization.module import F3LocLocalizer
 from flona.localization.network import ColumnDepthNet
-from flona.localization.raycast import RayCaster
+from flona.planning.raycast import RayCaster
 from flona.localization.table import RayTable, build_table, load_or_build_table
 
 __all__ = ["ColumnDepthNet", "DepthBins", "F3LocLocalizer", "HistogramFilter", "LocalizerDataModule",

@@ -22,7 +22,7 @@ from flona.data.reader import DatasetError, FloNaDataset
 from flona.data.splits import AUTO, check_training_splits, validation_holdout
 from flona.data.transforms import prepare_image
 from flona.localization.depth import floorplan_depths
-from flona.localization.raycast import RayCaster
+from flona.planning.raycast import RayCaster
 from flona.localization.table import RayTable, load_or_build_table
 
 DEPTH_MAPS = ("floor_plan", "traversability")  # what the depth labels are cast on

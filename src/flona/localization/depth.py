@@ -13,21 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from flona.localization.raycast import RayCaster
-
-
-def column_angles(num_columns: int, fov: float) -> np.ndarray:
-    """(N,) float64 radians of the column centres relative to the heading, left (positive) to right.
-
-    ``fov``: horizontal field of view in degrees.
-    """
-    if num_columns < 1:
-        raise ValueError(f"num_columns must be positive, got {num_columns}")
-    if not 0 < fov < 180:
-        raise ValueError(f"fov must lie in (0, 180) degrees, got {fov}")
-    half = num_columns / 2
-    focal = half / np.tan(np.radians(fov) / 2)
-    return np.arctan((half - np.arange(num_columns) - 0.5) / focal)
+from flona.planning.raycast import RayCaster, column_angles
 
 
 class DepthBins:

@@ -43,7 +43,7 @@ from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_loca
 from flona.localization.depth import floorplan_depths
 from flona.localization.filter import calibrated_temperature, relative_motion
 from flona.localization.metrics import pose_errors, recall, recall_curve, sequential_success
-from flona.localization.raycast import RayCaster
+from flona.planning.raycast import RayCaster
 from flona.localization.table import RayTable, interior_mask
 
 # F3Loc (CVPR 2024), Gibson(f), monocular: single-frame recall in %, sequential success at 1 m after 100 steps.

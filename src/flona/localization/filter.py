@@ -18,7 +18,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from flona.localization.depth import column_angles
+from flona.planning.raycast import column_angles
 from flona.localization.table import RayTable
 
 _TRUNCATE = 3.0  # motion kernels are cut at this many standard deviations

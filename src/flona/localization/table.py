@@ -16,7 +16,7 @@ import numpy as np
 from scipy.ndimage import label
 
 from flona.io import atomic_save_npy
-from flona.localization.raycast import RayCaster, free_mask
+from flona.planning.raycast import RayCaster, free_mask
 from flona.map_frame import MapFrame
 
 

@@ -1,4 +1,5 @@
-"""Ray casting on a floor plan: planar distance from points to the first wall along given directions.
+"""Ray casting on a floor plan: planar distance from points to the first wall along given directions, and the
+directions of a camera's image columns.
 
 Rays march in map pixels by sphere tracing over the Euclidean distance transform of the free space:
 each step advances by a distance that cannot cross a wall pixel, so a ray takes a handful of steps
@@ -88,3 +89,17 @@ class RayCaster:
             ids, t = ids[keep], t[keep]
             col0, row0, dcol, drow = col0[keep], row0[keep], dcol[keep], drow[keep]
         return result
+
+
+def column_angles(num_columns: int, fov: float) -> np.ndarray:
+    """(N,) float64 radians of the column centres relative to the heading, left (positive) to right.
+
+    ``fov``: horizontal field of view in degrees.
+    """
+    if num_columns < 1:
+        raise ValueError(f"num_columns must be positive, got {num_columns}")
+    if not 0 < fov < 180:
+        raise ValueError(f"fov must lie in (0, 180) degrees, got {fov}")
+    half = num_columns / 2
+    focal = half / np.tan(np.radians(fov) / 2)
+    return np.arctan((half - np.arange(num_columns) - 0.5) / focal)

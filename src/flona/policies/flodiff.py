@@ -320,12 +320,19 @@ class FloDiffPolicy(L.LightningModule):
         return out
 
     @property
+    def uses_route_cue(self) -> bool:
+        """Whether the route cue is an input: it comes from the floor plan, which loc_diff masks, unless it is
+        planned on what the camera saw alone (``inputs.route_map=seen``)."""
+        c = self.inputs_cfg
+        return c.uses_route and (self.variant != "loc_diff" or c.route_map == "seen")
+
+    @property
     def relative_features(self) -> int:
         """Width of the relative condition (0: absolute): the goal vector and, unless masked, the route."""
         c = self.inputs_cfg
         if c.condition != "relative":
             return 0
-        return 3 + (2 * c.route_points if c.uses_route and self.variant != "loc_diff" else 0)
+        return 3 + (2 * c.route_points if self.uses_route_cue else 0)
 
     @property
     def plan_token_source(self) -> str | None:
@@ -380,9 +387,10 @@ class FloDiffPolicy(L.LightningModule):
             raise ValueError("model.action_prior: the naive variant has no given pose to place a prior at; use none")
         if self.action_prior == "route":
             c = self.inputs_cfg
-            if self.variant == "loc_diff" or not c.uses_route:
+            if not self.uses_route_cue:
                 raise ValueError("model.action_prior=route needs the route cue (model.inputs.condition=relative, "
-                                 "route_points > 0), which loc_diff masks; use goal or none")
+                                 "route_points > 0), which loc_diff masks unless it is planned on what the camera "
+                                 "saw (model.inputs.route_map=seen); use goal or none")
             if c.route_points * c.route_spacing < self.horizon * self.normalizer_cfg.spacing:
                 raise ValueError(f"model.action_prior=route: the route cue (route_points * route_spacing = "
                                  f"{c.route_points * c.route_spacing:g} m) must reach as far as the horizon "
