@@ -392,6 +392,7 @@ def test_training_route_cues_go_round_what_was_seen_on_the_way(micro_world):
             a = plain.sample(scene, k, t, T - 1, images=False)["route"]
             b = seen.sample(scene, k, t, T - 1, images=False)["route"]
             changed += not np.allclose(a, b)
-            if t == 0 and seen.seen_route_grid(scene, k, 0) is None:
-                assert np.allclose(a, b)  # nothing seen yet: the plan's own cue
+            if seen.seen_route_grid(scene, k, t, ds.trajectory(scene, k)[t, :2],
+                                    ds.trajectory(scene, k)[T - 1, :2]) is None:
+                assert np.allclose(a, b)  # nothing seen on the way: the plan's own cue
     assert changed > 0

@@ -92,9 +92,10 @@ class SegmentSampler:
             self._maps[scene] = (self.ds.floor_plan(scene), self.ds.map_frame(scene))
         return self._maps[scene]
 
-    def seen_route_grid(self, scene: str, k: int, t: int):
+    def seen_route_grid(self, scene: str, k: int, t: int, position: np.ndarray, goal: np.ndarray):
         """The route grid of sample (scene, k, t) going round what a perfect sensor saw from frames t,
-        t - seen_every, ... of the episode (``inputs.seen_every``; None when it is 0 or nothing was seen)."""
+        t - seen_every, ... of the episode (``inputs.seen_every``); None when it is 0, or when nothing seen
+        touches the route from ``position`` to ``goal`` (costs off the best route leave it the best)."""
         every = self.inputs.cfg.seen_every
         if not (every and self.inputs.cfg.uses_route):
             return None
@@ -107,7 +108,11 @@ class SegmentSampler:
         frames = np.arange(t, -1, -every)[::-1]
         poses = np.column_stack([traj[frames, :2], trajectory_yaws(traj[frames])])
         penalty = self.inputs.sighting_penalty(scene, plan, frame, self.inputs.seen_from(scene, trav, frame, poses, fov))
-        return self.inputs.route_grid(scene, plan, frame).with_penalty(penalty) if penalty.any() else None
+        if not penalty.any():
+            return None
+        grid = self.inputs.route_grid(scene, plan, frame)
+        on_route = grid.cell_indices(grid.route(position, goal, smooth=False))
+        return grid.with_penalty(penalty) if penalty[on_route[on_route >= 0]].any() else None
 
     def draw_indices(self, rng: np.random.Generator, length: int, recovery: dict | None = None) -> tuple[int, int]:
         """(t, goal index) with the goal between min and max offset ahead of t, inside the episode. An
@@ -158,7 +163,7 @@ class SegmentSampler:
         shift = np.zeros(2) if pose_offset is None else np.asarray(pose_offset, np.float64)
         sample = self.inputs.without_frames(scene, plan, frame, traj[t, :2] + shift, yaw, goal,
                                             heading_point=traj[t, 2:4] + shift,
-                                            route_grid=self.seen_route_grid(scene, k, t))
+                                            route_grid=self.seen_route_grid(scene, k, t, traj[t, :2] + shift, goal))
         if images:
             context = [max(i, 0) for i in range(t - self.cfg.context_size, t + 1)]
             sample["obs_images"] = np.stack([self.inputs.frame(self.ds.frame(scene, k, i)) for i in context])

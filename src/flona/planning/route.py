@@ -98,6 +98,15 @@ class RouteGrid:
         near[index[found & close]] = True
         return near
 
+    def cell_indices(self, points: np.ndarray) -> np.ndarray:
+        """(K,) index (in ``cells`` order) of the free cell holding each of ``points`` ((K, 2) metres), -1 where
+        the point lies on no free cell."""
+        rows, cols = self.grid.frame.world_to_index(np.asarray(points, float).reshape(-1, 2))
+        r, c = rows // self.grid.factor, cols // self.grid.factor
+        h, w = self.index.shape
+        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        return np.where(inside, self.index[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)], -1)
+
     def with_penalty(self, extra: np.ndarray) -> "RouteGrid":
         """A copy whose cells cost ``1 + extra`` ((n,) per free cell, in ``cells`` order) times more on top of
         their clearance penalty: routes go around costly cells where there is another way and still through
