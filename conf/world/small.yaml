@@ -5,6 +5,8 @@ defaults:
 name: small
 scenes: {small: 6, medium: 16, large: 10}
 test_fraction: 0.25
+val_scenes: 8              # as many as the test scenes (240 pairs): with 3, 8 of the 90 pairs had a floor-plan route
+#                            blocked by furniture, too few to choose between recipes on
 episodes_per_scene: {small: 15, medium: 18, large: 20}
 test_pairs_per_scene: 30   # 240 evaluation pairs (the rendered episodes and more start/goal pairs)
 layout:
