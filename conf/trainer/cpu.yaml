@@ -1,6 +1,7 @@
 _target_: lightning.pytorch.Trainer
 accelerator: cpu
 devices: 1
+num_nodes: 1                           # machines, each with `devices` processes (DDP across nodes: trainer=ddp)
 max_epochs: 12
 max_steps: -1
 precision: 32-true

@@ -1,4 +1,5 @@
-# Data-parallel on several devices (GPUs, or CPU processes: trainer.accelerator=cpu trainer.devices=2).
+# Data-parallel on several devices (GPUs, or CPU processes: trainer.accelerator=cpu trainer.devices=2), and on
+# several machines with trainer.num_nodes=<N> (a SLURM job of N nodes: hydra/launcher=cluster, docs/cluster.md).
 defaults:
   - cpu
   - _self_

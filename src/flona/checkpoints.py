@@ -8,6 +8,7 @@ Checkpoints are read with ``weights_only=True``: tensors and plain data, never p
 from __future__ import annotations
 
 import io
+import os
 from dataclasses import dataclass
 from pathlib import Path, PosixPath, WindowsPath
 
@@ -50,6 +51,11 @@ def read_checkpoint(path: str | Path | None, kind: str, key: str = "ckpt_path", 
         raise CheckpointError(f"{key} is required: set {key}=<run dir>/checkpoints/last.ckpt of {wanted} "
                               f"(train one with {expected.train})")
     path = Path(path)
+    if path.is_dir():
+        inside = path / "checkpoints" / "last.ckpt"
+        hint = f" (the run's checkpoint is {inside})" if inside.is_file() else ""
+        raise CheckpointError(f"{key}={path} is a folder, not a checkpoint file: {key} names the file of {wanted}, "
+                              f"such as <run dir>/checkpoints/last.ckpt{hint}")
     if not path.is_file():
         raise CheckpointError(f"{key}: checkpoint not found: {path} (expected {wanted})")
     with open(path, "rb") as f:
@@ -91,7 +97,12 @@ def check_weights_fit(model: torch.nn.Module, ckpt: dict, path: str | Path, key:
 
 class AtomicCheckpointIO(TorchCheckpointIO):
     """Lightning's checkpoint writer, but under a temporary name renamed into place: a run killed while it
-    saves leaves the previous ``last.ckpt`` whole."""
+    saves leaves the previous ``last.ckpt`` whole. ``saved_steps`` records the global step of the last
+    checkpoint written to each path (resolved), by this process."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.saved_steps: dict[str, int] = {}
 
     def save_checkpoint(self, checkpoint: dict, path, storage_options=None) -> None:
         if storage_options is not None:
@@ -99,3 +110,4 @@ class AtomicCheckpointIO(TorchCheckpointIO):
         buffer = io.BytesIO()
         torch.save(checkpoint, buffer)
         atomic_write_bytes(path, buffer.getvalue())
+        self.saved_steps[os.path.realpath(path)] = checkpoint.get("global_step")

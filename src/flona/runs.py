@@ -25,8 +25,59 @@ def silence_library_noise() -> None:
                                           and "litlogger" not in r.getMessage().lower())
 
 
+# what a folder key names, for the error when it names a file
+FOLDER_KEYS = {"data.root": "the dataset folder (scenes_<N>/, trav_maps/), or a folder to generate the default "
+                            "world in",
+               "run_dir": "the run's folder", "data.table_cache_dir": "the folder the ray tables are cached in",
+               "pose.table_cache_dir": "the folder the ray tables are cached in"}
+FILE_KEYS = ("ckpt_path", "checkpoint")  # and any key ending so: a checkpoint file (ckpt_path=last aside)
+
+
+def _path_keys(node, prefix: str = ""):
+    """Dotted keys of the string-valued settings of ``node`` that name folders or files (by their names: ``root``,
+    ``*_dir``, ``dirpath``; ``ckpt_path``, ``checkpoint``), outside Hydra's own section."""
+    for key, value in node.items():
+        path = f"{prefix}.{key}" if prefix else str(key)
+        if path == "hydra":
+            continue
+        if isinstance(value, dict):
+            yield from _path_keys(value, path)
+        elif isinstance(value, str):
+            kind = ("folder" if key == "root" or key.endswith("_dir") or key == "dirpath" else
+                    "file" if key in FILE_KEYS else None)
+            if kind:
+                yield path, kind
+
+
+def check_path_keys(cfg: DictConfig) -> None:
+    """A path setting that names a file where a folder is meant (``data.root``, ``data.table_cache_dir``, ``run_dir``,
+    ...) or a folder where a checkpoint file is meant (``ckpt_path``, ``pose.checkpoint``,
+    ``evaluation.obstacles.checkpoint``) ends the run with a ``ConfigError`` naming it; paths not there yet are
+    left to the code that reads or makes them."""
+    raw = OmegaConf.to_container(cfg, resolve=False)
+    named = sorted(_path_keys(raw), key=lambda kv: (kv[0] not in FOLDER_KEYS and kv[0] not in ("ckpt_path",)))
+    for key, kind in named:  # the keys users set first (run_dir before what interpolates it)
+        try:
+            value = OmegaConf.select(cfg, key)
+        except Exception:  # an interpolation that does not resolve: its reader says so
+            continue
+        if not isinstance(value, str) or value in ("", "last") or "://" in value:
+            continue
+        path = Path(value).expanduser()
+        if kind == "folder" and path.exists() and not path.is_dir():
+            what = FOLDER_KEYS.get(key, "a folder")
+            raise ConfigError(f"{key}={value} is a file, not a folder: it names {what}")
+        if kind == "file" and path.is_dir():
+            inside = path / "checkpoints" / "last.ckpt"
+            hint = f" (the run's checkpoint is {inside})" if inside.is_file() else ""
+            raise ConfigError(f"{key}={value} is a folder, not a checkpoint file: it names a file such as "
+                              f"<run dir>/checkpoints/last.ckpt{hint}")
+
+
 def resolve_run_dir(cfg: DictConfig) -> Path:
-    """``cfg.run_dir``, or the Hydra run dir when started from the command line; created and stored in cfg."""
+    """``cfg.run_dir``, or the Hydra run dir when started from the command line; created and stored in cfg. The
+    run's path settings are checked first (``check_path_keys``)."""
+    check_path_keys(cfg)
     run_dir = cfg.get("run_dir")
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
