@@ -203,6 +203,8 @@ def resize_dataset(root: str | Path, out: str | Path, size: int = 96, workers: i
     if root.exists() and not root.is_dir():
         raise DatasetError(f"dataset root {root} is a file, not a folder (the folder that holds scenes_<N>/ and "
                            "trav_maps/)")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file, not a folder: --out names the folder of the copy")
     ds = FloNaDataset(root)
     ds.check_maps_root()
     frame = _frame_size(ds)
