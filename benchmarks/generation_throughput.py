@@ -1,15 +1,24 @@
-"""Generation throughput against raw pybullet rendering of the same scenes and camera.
+"""Generation throughput against raw pybullet rendering of the same scenes and camera, and per shard count.
 
     python benchmarks/generation_throughput.py [--world small] [--scenes 6] [--resolution R]
+    python benchmarks/generation_throughput.py --shards 1 2 3 [--world tiny] [--scenes 3]
 
 Prints images/s of (1) the full generator with 1 worker (scene building, maps, A*, rendering,
 PNG writing), (2) raw ``getCameraImage`` over the very same poses in one process, their ratio
 (target >= 0.8), and (3) the generator with 2 workers and its speed-up over 1.
+
+With ``--shards``: the same world made by K jobs at once (``python -m flona.generate shards=K shard=i
+workers=1``, K processes started together, as a multirun's jobs run), for each K: wall time from the start of
+the first to the end of the last, images/s, and the speed-up over one job; the worlds are checked to be
+byte-identical.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -48,11 +57,43 @@ def raw_render_rate(root: Path) -> tuple[float, int]:
     return images / seconds, images
 
 
+def _digest(root: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(root)).encode() + p.read_bytes())
+    return h.hexdigest()
+
+
+def shard_rates(overrides: list[str], counts: list[int], tmp: Path) -> None:
+    """The world of ``overrides`` made by K jobs at once, for each K in ``counts``."""
+    base, digests = None, set()
+    for k in counts:
+        out = tmp / f"shards{k}"
+        cmd = [sys.executable, "-m", "flona.generate", *overrides, f"out_dir={out}", "seed=0", "workers=1",
+               "progress=false", f"shards={k}"]
+        start = time.perf_counter()
+        jobs = [subprocess.Popen([*cmd, f"shard={i}", f"hydra.run.dir={tmp / f'run{k}_{i}'}"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for i in range(k)]
+        for job in jobs:
+            if job.wait() != 0:
+                raise SystemExit(job.stderr.read().decode()[-2000:])
+        seconds = time.perf_counter() - start
+        images = sum(1 for p in out.glob("scenes_*/*/*/traj_*/*.png"))
+        base = base or seconds
+        digests.add(_digest(out))
+        print(f"{k} shard job(s) at once: {images} images in {seconds:.1f} s = {images / seconds:.0f} img/s "
+              f"(speed-up over 1 job {base / seconds:.2f}x; job start-up included)")
+    print("the worlds are byte-identical" if len(digests) == 1 else "THE WORLDS DIFFER")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default="small")
     parser.add_argument("--scenes", type=int, default=6, help="scenes per run, spread over the size classes")
     parser.add_argument("--resolution", type=int, default=None, help="override the preset's camera resolution")
+    parser.add_argument("--shards", type=int, nargs="+", default=None,
+                        help="shard counts to compare (jobs at once) instead of the worker comparison")
     args = parser.parse_args()
     overrides = [f"world={args.world}"]
     per_class = {"small": args.scenes // 3, "medium": args.scenes - 2 * (args.scenes // 3), "large": args.scenes // 3}
@@ -60,8 +101,12 @@ def main() -> None:
     if args.resolution:
         overrides.append(f"world.camera.resolution={args.resolution}")
     world = compose("generate", overrides).world
-    print(f"world {args.world}: {OmegaConf.to_container(world.scenes)} scenes, "
+    print(f"world {args.world}: {OmegaConf.to_container(world.scenes)} scenes (+{world.val_scenes} val), "
           f"{world.camera.resolution} px, fov {world.camera.fov} deg")
+    if args.shards:
+        with tempfile.TemporaryDirectory() as tmp:
+            shard_rates(overrides, args.shards, Path(tmp))
+        return
     with tempfile.TemporaryDirectory() as tmp:
         rates = {}
         for workers in (1, 2):

@@ -173,6 +173,7 @@ class StopAndResume(Callback):
         self.requested: int | None = None  # the first stop signal received
         self.stopped_by: str | None = None  # why training ended (set when it ends)
         self.signum: int | None = None  # the signal that ended it, if one did
+        self.measured: dict | None = None  # the metrics when training stopped mid-epoch
         self._previous: dict[int, object] = {}
         self._restore: dict | None = None
         self.resume_position: tuple[int, int] | None = None  # (epoch, batches trained in it) resumed from
@@ -302,6 +303,7 @@ class StopAndResume(Callback):
             if signum is not None:
                 trainer.should_stop = True
             return
+        self.measured = dict(trainer.callback_metrics)  # with this step's (the trainer has not taken them yet)
         self._save(trainer)
         raise TrainingStopped(reason, signum)
 
@@ -325,7 +327,7 @@ class StopAndResume(Callback):
             self._save(trainer)
 
     def _save(self, trainer) -> None:
-        trainer.save_checkpoint(self.last_path)
+        trainer.save_checkpoint(self.last_path, weights_only=False)
 
     def state_dict(self) -> dict:
         state = {"version": STATE_VERSION, "rng": collect_rng()}

@@ -65,7 +65,8 @@ def final_metrics(trainer, stop: StopAndResume) -> dict:
     """What ``train_metrics.json`` holds: the last values of every validation (``val/``) and training (``train/``)
     metric, the epoch and step reached, and what ended the training (``stopped_by``: max_epochs, max_steps,
     max_time, early_stopping or the signal's name)."""
-    measured = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "train/"))}
+    source = stop.measured if stop.measured is not None else trainer.callback_metrics
+    measured = {k: float(v) for k, v in source.items() if k.startswith(("val/", "train/"))}
     return {**dict(sorted(measured.items())), "epoch": int(trainer.current_epoch),
             "global_step": int(trainer.global_step), "stopped_by": stop.stopped_by}
 
@@ -81,7 +82,7 @@ def check_last_epoch_validated(trainer_cfg: DictConfig) -> None:
 
 
 def train(cfg: DictConfig) -> dict:
-    """Fit ``cfg.model`` on ``cfg.data``; returns the final validation metrics (also in ``train_metrics.json``)."""
+    """Fit ``cfg.model`` on ``cfg.data``; returns what ``train_metrics.json`` holds (``final_metrics``)."""
     silence_library_noise()
     if cfg.task == "none":
         raise ConfigError(f"experiment '{cfg.experiment}' has nothing to train: evaluate it with "

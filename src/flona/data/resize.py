@@ -252,7 +252,8 @@ def resize_dataset(root: str | Path, out: str | Path, size: int = 96, workers: i
             results = map(resize_trajectory, todo)
             pool = None
         else:
-            pool = mp.Pool(min(workers, len(todo)), initializer=_worker_init)
+            # spawned, not forked: a fork of a process with OpenCV's (or torch's) threads can deadlock in the child
+            pool = mp.get_context("spawn").Pool(min(workers, len(todo)), initializer=_worker_init)
             results = pool.imap_unordered(resize_trajectory, todo, chunksize=1)
         for n in results:
             images += n
