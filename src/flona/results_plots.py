@@ -30,9 +30,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
 
 from flona.config import CONFIG_DIR  # noqa: E402
-from flona.evaluation.comparison import Difference, PairedCell, compare_runs  # noqa: E402
+from flona.evaluation.comparison import PairedCell, compare_runs  # noqa: E402
 from flona.evaluation.results import EPISODES, METRICS  # noqa: E402
-from flona.study.figures import _errorbar, _save, copy_path_plots  # noqa: E402
+from flona.study.figures import copy_path_plots, errorbar, save_figure  # noqa: E402
 from flona.study.tables import NAMES, Estimate, estimate  # noqa: E402
 
 REPO = Path(CONFIG_DIR).parent
@@ -147,7 +147,7 @@ def sr_spl_against_tau_c(runs: list[Run], out: str | Path, tau_d: str = "0.3") -
             offset = (i - (len(runs) - 1) / 2) * 0.06  # side by side, so the intervals stay readable
             xs = [j + offset for j in range(len(cs))]
             color = f"C{i % 10}"
-            _errorbar(ax, xs, [estimate(m, name, tau_d, c) for c in cs], label=label, color=color)
+            errorbar(ax, xs, [estimate(m, name, tau_d, c) for c in cs], label=label, color=color)
             _scene_band(ax, xs, [m.get(f"{name}_ci_scene", {}).get(tau_d, {}).get(c) for c in cs], color)
         ax.set_xticks(range(len(cs)), cs)
         ax.set(xlabel="collision budget tau_c", ylabel=f"{name.upper()} % at tau_d = {tau_d} m", ylim=(0, 100))
@@ -155,7 +155,7 @@ def sr_spl_against_tau_c(runs: list[Run], out: str | Path, tau_d: str = "0.3") -
     axes[0].legend(fontsize=7)
     fig.suptitle("bars: 95 % over the episodes (SR Wilson, SPL normal); bands: 95 % by a bootstrap over the scenes",
                  fontsize=9)
-    _save(fig, Path(out))
+    save_figure(fig, Path(out))
     return Path(out)
 
 
@@ -201,7 +201,7 @@ def episode_paths(run: Run, out_dir: str | Path, count: int = 4, root: str | Pat
     return copied[run.method]
 
 
-def _finite(d: Difference) -> Estimate:
+def _finite(d: Estimate) -> Estimate:
     """A paired difference for ``_errorbar``: no bar where it has no interval (fewer than two scenes)."""
     if math.isnan(d.low) or math.isnan(d.high):
         return Estimate(d.value, d.value, d.value)
@@ -220,7 +220,7 @@ def paired_comparison(a: Run, b: Run, out: str | Path, tau_d: str = "0.3") -> tu
     xs = list(range(len(row)))
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2))
     for k, (attr, label) in enumerate((("sr", "SR"), ("spl", "SPL"))):
-        _errorbar(left, [x + (k - 0.5) * 0.1 for x in xs], [_finite(getattr(c, attr)) for c in row], label=label,
+        errorbar(left, [x + (k - 0.5) * 0.1 for x in xs], [_finite(getattr(c, attr)) for c in row], label=label,
                   color=f"C{k}")
     left.axhline(0, color="k", lw=0.8)
     left.set_xticks(xs, [c.tau_c for c in row])
@@ -236,7 +236,7 @@ def paired_comparison(a: Run, b: Run, out: str | Path, tau_d: str = "0.3") -> tu
     right.set(xlabel="collision budget tau_c", ylabel="pairs", title="pairs where the two differ (McNemar p)")
     right.legend(fontsize=8)
     right.grid(alpha=0.3, axis="y")
-    _save(fig, Path(out))
+    save_figure(fig, Path(out))
     return Path(out), cells
 
 

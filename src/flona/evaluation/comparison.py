@@ -17,7 +17,7 @@ import numpy as np
 from scipy.stats import binomtest
 
 from flona.errors import ConfigError
-from flona.evaluation.metrics import (MetricsConfig, cluster_bootstrap, episode_outcomes,
+from flona.evaluation.metrics import (Estimate, MetricsConfig, cluster_bootstrap, episode_outcomes,
                                       percentile_interval)
 from flona.evaluation.results import METRICS, SUBSETS, grid_key, load_results, spl_lengths
 
@@ -25,20 +25,9 @@ SIGNIFICANCE = 0.05  # a paired ordering holds (or does not) below this p
 
 
 @dataclass(frozen=True)
-class Difference:
-    """A - B, the mean over the pairs, with its 95 % paired bootstrap interval."""
-
-    value: float
-    low: float
-    high: float
-
-    def __str__(self) -> str:
-        return f"{self.value:+.1f} [{self.low:+.1f}, {self.high:+.1f}]"
-
-
-@dataclass(frozen=True)
 class PairedCell:
-    """The comparison at one (tau_d, tau_c) cell; SR and SPL in percent, differences in points."""
+    """The comparison at one (tau_d, tau_c) cell; SR and SPL in percent; the differences A - B (means over the
+    pairs with their 95 % paired bootstrap intervals) in points, collisions per episode."""
 
     tau_d: str
     tau_c: str
@@ -47,9 +36,9 @@ class PairedCell:
     wins_a: int  # pairs A succeeded in and B failed
     wins_b: int
     p_value: float  # McNemar's exact test
-    sr: Difference
-    spl: Difference
-    collisions: Difference  # per episode
+    sr: Estimate
+    spl: Estimate
+    collisions: Estimate  # per episode
 
     def verdict(self) -> str:
         """Whether A > B in SR by the paired test: ``holds``, ``does not hold`` or ``undecided``."""
@@ -64,7 +53,7 @@ def mcnemar_exact(wins_a: int, wins_b: int) -> float:
     return 1.0 if n == 0 else float(binomtest(wins_a, n, 0.5).pvalue)
 
 
-def interval_verdict(d: Difference, higher_is_better: bool = True) -> str:
+def interval_verdict(d: Estimate, higher_is_better: bool = True) -> str:
     """A better than B by a paired interval of A - B: entirely on the better side of 0 holds, entirely on the
     other side does not, across 0 (or no interval) undecided."""
     better, worse = (d.low > 0, d.high < 0) if higher_is_better else (d.high < 0, d.low > 0)
@@ -148,7 +137,7 @@ def compare_runs(run_a: str | Path, run_b: str | Path, config: MetricsConfig | N
     cells = []
     for i, d in enumerate(config.tau_d):
         for j, c in enumerate(config.tau_c):
-            diffs = [Difference(float(v[0][i, j]), *(float(x) for x in v[1][i, j])) for v in (sr, spl, coll)]
+            diffs = [Estimate(float(v[0][i, j]), *(float(x) for x in v[1][i, j])) for v in (sr, spl, coll)]
             cells.append(PairedCell(grid_key(d), grid_key(c), float(100 * sa[:, i, j].mean()), float(100 * sb[:, i, j].mean()),
                                     int(wins_a[i, j]), int(wins_b[i, j]),
                                     mcnemar_exact(int(wins_a[i, j]), int(wins_b[i, j])), *diffs))
@@ -169,7 +158,7 @@ def comparison_table(cells: list[PairedCell], name_a: str = "A", name_b: str = "
     head = ["tau_d", "tau_c", f"SR {name_a}", f"SR {name_b}", f"won by {name_a} only", f"won by {name_b} only",
             "McNemar p", "SR diff [95 %]", "SPL diff [95 %]", "collisions / episode diff [95 %]"]
     rows = [[c.tau_d, c.tau_c, f"{c.sr_a:.1f}", f"{c.sr_b:.1f}", str(c.wins_a), str(c.wins_b), f"{c.p_value:.3g}",
-             str(c.sr), str(c.spl), f"{c.collisions.value:+.2f} [{c.collisions.low:+.2f}, {c.collisions.high:+.2f}]"]
+             c.sr.format(signed=True), c.spl.format(signed=True), c.collisions.format(2, signed=True)]
             for c in cells]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *("| " + " | ".join(r) + " |" for r in rows)]
     return "\n".join(lines) + "\n"
@@ -179,5 +168,5 @@ def headline(c: PairedCell, name_a: str = "A", name_b: str = "B") -> str:
     """One line: the paired comparison at a cell."""
     return (f"{name_a} vs {name_b} at tau_d = {c.tau_d} m, tau_c = {c.tau_c}: SR {c.sr_a:.1f} vs {c.sr_b:.1f} %, "
             f"pairs won {c.wins_a} / {c.wins_b}, McNemar p = {c.p_value:.3g}; differences {name_a} - {name_b}: "
-            f"SR {c.sr} points, SPL {c.spl} points, collisions per episode {c.collisions.value:+.2f} "
-            f"[{c.collisions.low:+.2f}, {c.collisions.high:+.2f}]")
+            f"SR {c.sr.format(signed=True)} points, SPL {c.spl.format(signed=True)} points, collisions per episode "
+            f"{c.collisions.format(2, signed=True)}")

@@ -90,6 +90,22 @@ class MetricsConfig:
         return out
 
 
+@dataclass(frozen=True)
+class Estimate:
+    """A number and its 95 % interval [low, high] (a percentage, a difference, a count per episode)."""
+
+    value: float
+    low: float
+    high: float
+
+    def __str__(self) -> str:
+        return self.format()
+
+    def format(self, digits: int = 1, signed: bool = False) -> str:
+        f = f"{{:{'+' if signed else ''}.{digits}f}}"
+        return f"{f.format(self.value)} [{f.format(self.low)}, {f.format(self.high)}]"
+
+
 def wilson_interval(successes: torch.Tensor, n: torch.Tensor, z: float = Z95) -> torch.Tensor:
     """(..., 2) [low, high] percent: Wilson's score interval of ``successes`` out of ``n`` (n >= 1)."""
     n = n.clamp(min=1)

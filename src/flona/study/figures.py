@@ -15,14 +15,14 @@ from flona.io import atomic_write_bytes  # noqa: E402
 from flona.study.tables import NAMES, PAPER_TABLE3, TABLE1, estimate, noise_keys  # noqa: E402
 
 
-def _save(fig: plt.Figure, path: Path) -> None:
+def save_figure(fig: plt.Figure, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _errorbar(ax: plt.Axes, xs: list[float], estimates: list, **kwargs) -> None:
+def errorbar(ax: plt.Axes, xs: list[float], estimates: list, **kwargs) -> None:
     values = [e.value for e in estimates]
     ax.errorbar(xs, values, yerr=[[e.value - e.low for e in estimates], [e.high - e.value for e in estimates]],
                 marker="o", capsize=3, **kwargs)
@@ -34,13 +34,13 @@ def sr_against_tau_c(results: dict, tau_d: str, path: Path) -> Path:
     cs = [str(c) for c in results[TABLE1[0]]["mean_collisions"]]
     for i, m in enumerate([*TABLE1, "loc_diff"]):
         offset = (i - 3) * 0.05  # side by side, so the intervals stay readable
-        _errorbar(ax, [j + offset for j in range(len(cs))], [estimate(results[m], "sr", tau_d, c) for c in cs],
+        errorbar(ax, [j + offset for j in range(len(cs))], [estimate(results[m], "sr", tau_d, c) for c in cs],
                   label=NAMES[m])
     ax.set_xticks(range(len(cs)), cs)
     ax.set(xlabel="collision budget tau_c", ylabel=f"SR % at tau_d = {tau_d} m", ylim=(0, 100))
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    _save(fig, path)
+    save_figure(fig, path)
     return path
 
 
@@ -49,11 +49,11 @@ def sr_against_noise(results: dict, tau_d: str, tau_c: str, path: Path) -> Path:
     and to Naive-FloDiff's interval."""
     fig, ax = plt.subplots(figsize=(5.5, 4))
     levels = noise_keys(results)
-    _errorbar(ax, [s for s, _ in levels], [estimate(results[k], "sr", tau_d, tau_c) for _, k in levels],
+    errorbar(ax, [s for s, _ in levels], [estimate(results[k], "sr", tau_d, tau_c) for _, k in levels],
               label="Loc-FloDiff(GT), here")
     trained = noise_keys(results, trained=True)
     if trained:
-        _errorbar(ax, [s for s, _ in trained], [estimate(results[k], "sr", tau_d, tau_c) for _, k in trained],
+        errorbar(ax, [s for s, _ in trained], [estimate(results[k], "sr", tau_d, tau_c) for _, k in trained],
                   label="the same, trained with pose noise")
     paper = sorted(PAPER_TABLE3.items())
     ax.plot([s for s, _ in paper], [v[0] for _, v in paper], "*--", color="tab:gray", label="paper")
@@ -62,7 +62,7 @@ def sr_against_noise(results: dict, tau_d: str, tau_c: str, path: Path) -> Path:
     ax.set(xlabel="pose noise std (m)", ylabel=f"SR % at tau_d = {tau_d} m, tau_c = {tau_c}", ylim=(0, 100))
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    _save(fig, path)
+    save_figure(fig, path)
     return path
 
 

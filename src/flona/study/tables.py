@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 
 from flona.evaluation.comparison import PairedCell, cell, compare_runs, interval_verdict
-from flona.evaluation.metrics import wilson_interval
+from flona.evaluation.metrics import Estimate, wilson_interval
 
 NAMES = {"loc_astar_f3": "Loc-A*(F3)", "loc_astar_gt": "Loc-A*(GT)", "naive": "Naive-FloDiff",
          "loc_f3": "Loc-FloDiff(F3)", "loc_gt": "Loc-FloDiff(GT)", "loc_diff": "Loc-Diff(GT)",
@@ -33,18 +33,6 @@ RULE = ("Both methods of an ordering A > B ran the same episodes, so it is decid
         "hold** when B wins more with p < 0.05, and is **undecided** otherwise; in SPL it holds (does not hold) when "
         "the 95 % paired bootstrap interval of A - B, drawn by scene, lies above (below) 0. Localizer recall (not "
         "paired here) is decided by its Wilson intervals over the evaluated frames: A's entirely above B's holds.")
-
-
-@dataclasses.dataclass(frozen=True)
-class Estimate:
-    """A percentage and its 95 % interval [low, high]."""
-
-    value: float
-    low: float
-    high: float
-
-    def __str__(self) -> str:
-        return f"{self.value:.1f} [{self.low:.1f}, {self.high:.1f}]"
 
 
 def estimate(metrics: dict, name: str, tau_d: str, tau_c: str) -> Estimate:
@@ -186,11 +174,12 @@ def _paired(text: str, c: PairedCell, metric: str) -> Claim:
     """A claim decided on one compared cell: SR by McNemar, SPL and collisions (fewer is better) by the paired
     interval of A - B."""
     if metric == "sr":
-        return Claim(text, f"{c.sr_a:.1f}", f"{c.sr_b:.1f}",
-                     f"pairs won {c.wins_a} / {c.wins_b}, p = {c.p_value:.2g}; A - B {c.sr}", c.verdict())
+        return Claim(text, f"{c.sr_a:.1f}", f"{c.sr_b:.1f}", f"pairs won {c.wins_a} / {c.wins_b}, "
+                     f"p = {c.p_value:.2g}; A - B {c.sr.format(signed=True)}", c.verdict())
     diff = c.spl if metric == "spl" else c.collisions
     unit = "points of SPL" if metric == "spl" else "collisions per episode"
-    return Claim(text, "", "", f"A - B {diff} {unit}", interval_verdict(diff, higher_is_better=metric == "spl"))
+    return Claim(text, "", "", f"A - B {diff.format(2 if metric == 'collisions' else 1, signed=True)} {unit}",
+                 interval_verdict(diff, higher_is_better=metric == "spl"))
 
 
 def orderings(results: dict, runs: dict[str, Path], headline: dict, heights: dict) -> list[Claim]:
