@@ -202,7 +202,7 @@ def episode_paths(run: Run, out_dir: str | Path, count: int = 4, root: str | Pat
 
 
 def _finite(d: Estimate) -> Estimate:
-    """A paired difference for ``_errorbar``: no bar where it has no interval (fewer than two scenes)."""
+    """A paired difference for ``errorbar``: no bar where it has no interval (fewer than two scenes)."""
     if math.isnan(d.low) or math.isnan(d.high):
         return Estimate(d.value, d.value, d.value)
     return Estimate(d.value, d.low, d.high)
