@@ -90,14 +90,17 @@ def shard_rates(overrides: list[str], counts: list[int], tmp: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default="small")
-    parser.add_argument("--scenes", type=int, default=6, help="scenes per run, spread over the size classes")
+    parser.add_argument("--scenes", type=int, default=6,
+                        help="scenes per run, spread over the size classes (0: the preset's own)")
     parser.add_argument("--resolution", type=int, default=None, help="override the preset's camera resolution")
     parser.add_argument("--shards", type=int, nargs="+", default=None,
                         help="shard counts to compare (jobs at once) instead of the worker comparison")
     args = parser.parse_args()
     overrides = [f"world={args.world}"]
-    per_class = {"small": args.scenes // 3, "medium": args.scenes - 2 * (args.scenes // 3), "large": args.scenes // 3}
-    overrides.append("world.scenes={" + ", ".join(f"{k}: {v}" for k, v in per_class.items()) + "}")
+    if args.scenes:
+        per_class = {"small": args.scenes // 3, "medium": args.scenes - 2 * (args.scenes // 3),
+                     "large": args.scenes // 3}
+        overrides.append("world.scenes={" + ", ".join(f"{k}: {v}" for k, v in per_class.items()) + "}")
     if args.resolution:
         overrides.append(f"world.camera.resolution={args.resolution}")
     world = compose("generate", overrides).world

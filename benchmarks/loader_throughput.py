@@ -144,13 +144,15 @@ def main() -> None:
     parser.add_argument("--processes-workers", type=int, default=0, help="--fit: loader workers per DDP process")
     parser.add_argument("--fit-steps", type=int, default=12)
     parser.add_argument("--warmup", type=int, default=2)
-    parser.add_argument("--segments", type=int, default=8, help="--fit: data.segments_per_episode")
+    parser.add_argument("--segments", type=int, default=8,
+                        help="data.segments_per_episode (samples per episode and epoch; more for a small world)")
     parser.add_argument("--batch-size", type=int, default=None, help="--fit: data.batch_size (per process)")
     parser.add_argument("--tiny", action="store_true", help="--fit: the tests' tiny model at 32 px")
     args = parser.parse_args()
     if args.fit:
         return fit_rates(args)
-    cfg = compose("train", ["+experiment=loc_gt", f"data.root={args.root}"])
+    cfg = compose("train", ["+experiment=loc_gt", f"data.root={args.root}",
+                            f"data.segments_per_episode={args.segments}"])
     print(f"dataset {args.root}, batch {cfg.data.batch_size}, {cfg.data.image_size} px, "
           f"torch threads {torch.get_num_threads()}")
     for w in args.workers:

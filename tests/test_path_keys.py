@@ -34,7 +34,8 @@ def test_a_path_key_of_the_wrong_kind_is_named(micro_world, paths, tmp_path, mon
                                                expected):
     a_file, run_dir = paths
     value = a_file if kind == "file" else run_dir
-    extra = {"data.table_cache_dir": ["+experiment=f3loc"], "pose.checkpoint": ["+experiment=loc_astar_f3"]}.get(key, [])
+    experiments = {"data.table_cache_dir": ["+experiment=f3loc"], "pose.checkpoint": ["+experiment=loc_astar_f3"]}
+    extra = experiments.get(key, [])
     args = [*(TRAIN if entry == "train" and not extra else []), *extra, f"data.root={micro_world}",
             f"hydra.run.dir={tmp_path / 'run'}", f"{key}={value}"]
     main = train.main if entry == "train" else evaluate.main

@@ -19,7 +19,8 @@ from flona.data.reader import FloNaDataset
 from flona.data.resize import main as resize_main
 from flona.data.resize import resize_dataset
 from flona.data.validate import validate_dataset
-from flona.errors import ConfigError
+from flona.errors import ConfigError, DatasetError
+from flona.runs import ensure_world
 from flona.train import train
 from test_train import TINY_MODEL
 
@@ -49,7 +50,9 @@ def test_the_last_shard_completes_the_world_and_a_finished_shard_does_nothing(mi
     first = generate_world(root, world_cfg(), seed=0, show_progress=False, shards=2, shard=1)
     assert (first["generated"], first["complete"], first["complete_scenes"]) == (1, False, 1)
     assert not (root / "trav_maps" / "floor_shapes.npy").exists()  # the world-level files wait for the last job
-    assert world_progress(root, world_cfg(), 0) == (1, 3)
+    assert world_progress(root, world_cfg(), 0) == world_progress(root) == (1, 3)
+    with pytest.raises(DatasetError, match=r"is not complete \(1 of 3 scenes\): wait for the jobs"):
+        ensure_world(compose("train", [f"data.root={root}"]))  # a training would read part of it
     before = {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
     again = generate_world(root, world_cfg(), seed=0, show_progress=False, shards=2, shard=1)
     assert again["generated"] == 0 and {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()} == before
@@ -61,9 +64,9 @@ def test_the_last_shard_completes_the_world_and_a_finished_shard_does_nothing(mi
     assert {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()} == done
 
 
-@pytest.mark.parametrize("shards, shard, message", [(0, 0, "shards must be at least 1"),
-                                                    (3, 3, r"shard must lie in 0 \.\. shards-1 = 0 \.\. 2"),
-                                                    (2, -1, "shard must lie in"), ("2", 0, "shards must be an integer")])
+@pytest.mark.parametrize("shards, shard, message", [
+    (0, 0, "shards must be at least 1"), (3, 3, r"shard must lie in 0 \.\. shards-1 = 0 \.\. 2"),
+    (2, -1, "shard must lie in"), ("2", 0, "shards must be an integer")])
 def test_bad_shard_settings_are_named(tmp_path, shards, shard, message):
     with pytest.raises(ConfigError, match=message):
         generate_world(tmp_path / "w", world_cfg(), shards=shards, shard=shard, show_progress=False)
@@ -109,7 +112,8 @@ def sharded_tiny(tmp_path_factory):
 def test_a_tiny_world_made_by_three_submitit_jobs_is_the_one_process_world(sharded_tiny):
     out, one, base = sharded_tiny
     logs = "".join(p.read_text() for p in (base / "sweep" / ".submitit").rglob("*_log.out"))
-    assert logs.count("world 'tiny', shard ") == 3 and ": complete" in logs  # one of them completed it; no command after
+    assert logs.count("world 'tiny', shard ") == 3  # three jobs,
+    assert ": complete" in logs  # one of which completed the world: no command after them
     assert validate_dataset(out) == []
     assert sha256_tree(out) == sha256_tree(one)
 

@@ -99,6 +99,7 @@ def ensure_world(cfg: DictConfig) -> FloNaDataset:
     if root.exists() and not root.is_dir():
         raise DatasetError(f"data.root={root} is a file, not a folder: it names the dataset folder (scenes_<N>/, "
                            "trav_maps/), or a folder to generate the default world in")
+    _check_world_complete(root)
     try:
         return FloNaDataset(root)
     except DatasetError:  # generate_world refuses a folder that holds something other than a world
@@ -106,6 +107,21 @@ def ensure_world(cfg: DictConfig) -> FloNaDataset:
         gen = cfg.get("generate", {})
         generate_world(root, cfg.world, seed=gen.get("seed", 0), workers=gen.get("workers", 2))
     return FloNaDataset(root)
+
+
+def _check_world_complete(root: Path) -> None:
+    """A generated world still being made (its shards at work, or a generation that was stopped) is refused: a
+    run would read part of it. The last job of a world writes ``trav_maps/floor_shapes.npy``."""
+    from flona.data import layout as L
+    from flona.data.generation import world_progress
+
+    if not (root / L.WORLD_FILE).is_file() or L.floor_shapes_path(root).is_file():
+        return
+    progress = world_progress(root)
+    if progress is not None and progress[0] < progress[1]:
+        raise DatasetError(f"the world at {root} is not complete ({progress[0]} of {progress[1]} scenes): wait for "
+                           "the jobs that make it to end, or finish it with the python -m flona.generate command "
+                           f"that started it (out_dir={root})")
 
 
 def build_loggers(cfg: DictConfig) -> list:

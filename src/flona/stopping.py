@@ -10,14 +10,17 @@ resumes from it, and the resumed run ends with the weights an uninterrupted run 
   run to stop after the step in progress (a second Ctrl-C stops at once, without a checkpoint). After every step
   (after the LightningModule's own ``on_train_batch_end``, which updates the EMA weights and which Lightning runs
   after the callbacks') it decides, the same on every DDP rank, whether training ends here: it does for a signal,
-  for ``max_steps`` reached, and for a stop asked of the trainer (``max_time``). In the middle of an epoch it then
-  writes ``last.ckpt`` and raises ``TrainingStopped``, so that no validation the uninterrupted run would not do
-  runs; at the end of an epoch the epoch ends as scheduled (its validation and checkpoint) and training stops
-  there. A training that ends for any reason leaves ``last.ckpt`` at its last step.
+  for ``max_steps`` reached, and for a stop asked of the trainer (``max_time``). After a signal in the middle of
+  an epoch it writes ``last.ckpt`` and raises ``TrainingStopped``, so that no validation the uninterrupted run
+  would not do runs; a limit in the middle of an epoch lets Lightning end the run as it does (epoch-end hooks,
+  ``on_train_end``), and ``last.ckpt`` gets the state of that step, taken there; at the end of an epoch the epoch
+  ends as scheduled (its validation and checkpoint) and training stops there. A training that ends for any
+  reason leaves ``last.ckpt`` at its last step.
 - Checkpoints carry the global random state (torch, CUDA, numpy, Python) as it was when they were written; a
   resumed run restores it right before its first step, which is where the uninterrupted run stood.
-- ``ResumableLoader``: the training loader's position within the epoch travels in the checkpoint; a run resumed in the middle of an epoch reads, and drops, the batches of that
-  epoch already trained on (at most one epoch of loading; resume with the same data settings). Its iterators
+- ``ResumableLoader``: the training loader's position within the epoch travels in the checkpoint; a run resumed
+  in the middle of an epoch reads, and drops, the batches of that epoch already trained on (at most one epoch of
+  loading; resume with the same data settings). Its iterators
   draw their worker seeds and shuffling from generators of their own, seeded per epoch, so that they do not
   depend on how often the loader was iterated or on the global random state.
 
@@ -28,6 +31,7 @@ requeue when submitit launched the job), and the requeued job resumes from ``las
 
 from __future__ import annotations
 
+import io
 import os
 import random
 import signal
@@ -41,6 +45,8 @@ import numpy as np
 import torch
 from lightning.pytorch.callbacks import Callback, Timer
 from torch.utils.data import DataLoader, RandomSampler
+
+from flona.io import atomic_write_bytes
 
 STATE_VERSION = 1
 REQUEUE_SIGNALS = ("SIGUSR1", "SIGUSR2")  # the first always; the other where a handler (submitit's) is set
@@ -173,7 +179,8 @@ class StopAndResume(Callback):
         self.requested: int | None = None  # the first stop signal received
         self.stopped_by: str | None = None  # why training ended (set when it ends)
         self.signum: int | None = None  # the signal that ended it, if one did
-        self.measured: dict | None = None  # the metrics when training stopped mid-epoch
+        self.measured: dict | None = None  # the metrics when a signal stopped training mid-epoch
+        self._pending: bytes | None = None  # the checkpoint of the step a limit stopped at, written at the end
         self._previous: dict[int, object] = {}
         self._restore: dict | None = None
         self.resume_position: tuple[int, int] | None = None  # (epoch, batches trained in it) resumed from
@@ -226,6 +233,7 @@ class StopAndResume(Callback):
             if main:
                 for sig, handler in self._previous.items():
                     signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+            self._unwrap()  # Lightning calls no teardown hook after an exception
 
     def requeue_job(self) -> str | None:
         """After the requeue signal stopped training: hand over to the handler that was there (submitit's requeue,
@@ -261,6 +269,9 @@ class StopAndResume(Callback):
         self._wrapped = pl_module
 
     def teardown(self, trainer, pl_module, stage: str) -> None:
+        self._unwrap()
+
+    def _unwrap(self) -> None:
         if self._wrapped is not None:
             self._wrapped.__dict__.pop("on_train_batch_end", None)
             self._wrapped = None
@@ -303,9 +314,18 @@ class StopAndResume(Callback):
             if signum is not None:
                 trainer.should_stop = True
             return
-        self.measured = dict(trainer.callback_metrics)  # with this step's (the trainer has not taken them yet)
-        self._save(trainer)
-        raise TrainingStopped(reason, signum)
+        if signum is not None:  # a signal: out at once, without the validation an uninterrupted run would not do
+            self.measured = dict(trainer.callback_metrics)  # with this step's (the trainer has not taken them yet)
+            self._save(trainer)
+            raise TrainingStopped(reason, signum)
+        # a limit (max_steps, max_time): the run ends as Lightning ends it (epoch-end hooks, for max_time a
+        # validation, a checkpoint that takes the epoch for complete); on_train_end then writes this step's state
+        # (serialised now: callbacks keep live objects in their state, which the validation may still change)
+        checkpoint = trainer._checkpoint_connector.dump_checkpoint(weights_only=False)
+        buffer = io.BytesIO()
+        if trainer.is_global_zero:
+            torch.save(checkpoint, buffer)
+        self._pending = buffer.getvalue()
 
     def on_train_epoch_end(self, trainer, pl_module) -> None:
         signum = self._agreed_signal(trainer)  # one that came during the epoch's validation: stop after this epoch
@@ -320,6 +340,12 @@ class StopAndResume(Callback):
             self.stopped_by = self._why_stopping(trainer, None) or "max_epochs"
             if self.stopped_by == "should_stop":
                 self.stopped_by = "early_stopping"
+        if self._pending is not None:  # the step a limit stopped at, as it was then (nothing trained since)
+            if trainer.is_global_zero:
+                atomic_write_bytes(self.last_path, self._pending)
+            trainer.strategy.barrier("StopAndResume.on_train_end")
+            self._pending = None
+            return
         current = self.saved_steps.get(os.path.realpath(self.last_path)) == trainer.global_step
         if trainer.world_size > 1:
             current = trainer.strategy.broadcast(current, src=0)

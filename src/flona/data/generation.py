@@ -224,11 +224,22 @@ def _prepare_root(root: Path, record: dict, overwrite: bool) -> None:
             return
 
 
-def world_progress(root: str | Path, world: DictConfig | WorldSpec, seed: int) -> tuple[int, int]:
-    """(complete scenes, planned scenes) of the world ``world`` at ``root``."""
+def world_progress(root: str | Path, world: DictConfig | WorldSpec | None = None,
+                   seed: int | None = None) -> tuple[int, int] | None:
+    """(complete scenes, planned scenes) of the world ``world`` at ``root``; without ``world``, of the world its
+    ``world.json`` records (None where there is none, or one of another format)."""
+    root = Path(root)
+    if world is None:
+        try:
+            record = json.loads((root / L.WORLD_FILE).read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(record, dict) or record.get("format") != FORMAT_VERSION:
+            return None
+        world, seed = OmegaConf.create(record["world"]), int(record["seed"])
     tasks = plan_world(world, seed)
     scenes_dir = L.scenes_dir_name(len(tasks))
-    return sum(is_complete(Path(root), scenes_dir, t.split, t.name) for t in tasks), len(tasks)
+    return sum(is_complete(root, scenes_dir, t.split, t.name) for t in tasks), len(tasks)
 
 
 def _finish_world(root: Path, scenes_dir: str, tasks: list[SceneTask]) -> bool:
