@@ -396,3 +396,16 @@ def test_training_route_cues_go_round_what_was_seen_on_the_way(micro_world):
                                     ds.trajectory(scene, k)[T - 1, :2]) is None:
                 assert np.allclose(a, b)  # nothing seen on the way: the plan's own cue
     assert changed > 0
+
+
+def test_look_first_turns_the_robot_before_it_moves_out_of_view():
+    from flona.evaluation.agents import look_first
+
+    position = np.array([1.0, 2.0])
+    ahead = position + np.stack([0.045 * np.arange(1, 17), np.zeros(16)], -1)  # straight on: in view, kept
+    assert look_first(ahead, position, 0.0, np.radians(22.5)) is ahead
+    left = position + np.stack([np.zeros(16), 0.045 * np.arange(1, 17)], -1)  # 90 deg to the left: out of view
+    turned = look_first(left, position, 0.0, np.radians(22.5))
+    assert turned.shape == left.shape and np.linalg.norm(turned[-1] - position) == pytest.approx(0.032)
+    assert np.allclose(np.arctan2(*(turned[0] - position)[::-1]), np.pi / 2)  # a few mm towards the way it leads
+    assert look_first(left, position, np.pi / 2, np.radians(22.5)) is left  # already facing it

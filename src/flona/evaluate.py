@@ -50,7 +50,7 @@ def make_agent(cfg: DictConfig, bench=None):
             inputs = to_dataclass(InputConfig, OmegaConf.to_container(cfg.model.inputs, resolve=True), "model.inputs")
         return RouteAgent(inputs, horizon=int(cfg.data.horizon), spacing=float(cfg.model.normalizer.spacing),
                           bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
-                          look_first_view=ev.get("look_first_view"))
+                          look_first_view=ev.look_first_view)
     if cfg.agent != "flodiff":
         raise ConfigError(f"agent must be 'flodiff', 'loc_astar' or 'route', got {cfg.agent!r}")
     read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))
@@ -63,7 +63,8 @@ def make_agent(cfg: DictConfig, bench=None):
                         num_samples=int(ev.num_samples), device=ev.device,
                         policy_batch_size=int(ev.policy_batch_size),
                         restart_after_turn=bool(ev.restart_context_after_turn),
-                        bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor)
+                        bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
+                        look_first_view=ev.look_first_view)
 
 
 def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
@@ -72,7 +73,7 @@ def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
               "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
               **{k: OmegaConf.to_container(cfg.evaluation[k]) if k == "obstacles" else cfg.evaluation[k]
                  for k in ("num_samples", "policy_batch_size", "restart_context_after_turn", "sampler",
-                           "diffusion_steps", "bump_radius", "bump_weight", "obstacles")}}
+                           "diffusion_steps", "bump_radius", "bump_weight", "obstacles", "look_first_view")}}
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):

@@ -174,7 +174,7 @@ class FloDiffAgent:
     def __init__(self, policy, context_size: int = 3, image_size: int = 96, num_samples: int = 30,
                  device: torch.device | str | None = None, policy_batch_size: int = 16,
                  restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0,
-                 sensor: ObstacleSensor | None = None):
+                 sensor: ObstacleSensor | None = None, look_first_view: float | None = None):
         if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
@@ -185,6 +185,7 @@ class FloDiffAgent:
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
         self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor)
+        self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
         self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames
         self._plan_tokens: dict[str, torch.Tensor] = {}  # scene -> (d_model,) floor-plan token
 
@@ -271,7 +272,11 @@ class FloDiffAgent:
         chunk = torch.cat(chunks)
         if chunk.ndim != 3 or chunk.shape[0] != n + pad or chunk.shape[2] != 2:
             raise ValueError(f"predict_action_chunk returned shape {tuple(chunks[0].shape)}, expected ({k}, H_p, 2)")
-        return list(chunk[:n].detach().to("cpu", torch.float64).numpy())
+        plans = list(chunk[:n].detach().to("cpu", torch.float64).numpy())
+        if self.look_first_view:
+            half = np.radians(self.look_first_view) / 2
+            plans = [look_first(p, o.position, o.yaw, half) for p, o in zip(plans, observations)]
+        return plans
 
     def forget(self, key: int) -> None:
         self._tokens.pop(key, None)
