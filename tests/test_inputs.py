@@ -324,7 +324,7 @@ def test_bump_memory_sends_the_route_around_where_the_robot_bumped(two_rooms):
 
 def test_sightings_send_the_route_around_furniture_before_the_robot_reaches_it(two_rooms):
     """A box the floor plan does not show, 1.2 m ahead in the left room: the oracle sensor sees it from the start
-    and the route cue bends round it at once; a sighting on a floor-plan wall changes nothing."""
+    and the route cue bends round it at once; a sighting of a floor-plan wall changes nothing."""
     from flona.evaluation.route_memory import OracleObstacles, RouteMemory
 
     plan, frame = two_rooms
@@ -357,14 +357,15 @@ def test_perfect_sightings_from_past_poses_and_the_seen_route_map(two_rooms):
     box = frame.world_to_index(np.array([[-1.6, -1.3], [-1.3, -0.7]]))
     trav[box[0][0]:box[0][1], box[1][0]:box[1][1]] = 0
     inputs = PolicyInputs(dataclasses.replace(RELATIVE, seen_every=16), image_size=32)
-    towards_box = inputs.seen_from("A_0", trav, frame, np.array([[-2.8, -1.0, 0.0]]), fov=45.0)
+    towards_box = inputs.seen_from("A_0", plan, trav, frame, np.array([[-2.8, -1.0, 0.0]]), fov=45.0)
     on_box = np.abs(towards_box[:, 0] + 1.6) < 0.05  # its near face (the outer columns pass it, to the wall)
     assert on_box.sum() >= 20 and np.abs(towards_box[on_box, 1] + 1.0).max() < 0.31
     assert inputs.sighting_penalty("A_0", plan, frame, towards_box).any()
-    towards_wall = inputs.seen_from("A_0", trav, frame, np.array([[-2.8, -1.0, np.pi]]), fov=45.0)
-    assert len(towards_wall) > 0 and not inputs.sighting_penalty("A_0", plan, frame, towards_wall).any()
+    facing_wall = np.array([[-2.8, -1.0, np.pi]])  # the outer wall 0.1 m behind the start
+    assert len(inputs.seen_from("A_0", plan, trav, frame, facing_wall, fov=45.0)) == 0  # the plan's own wall
     seen_only = PolicyInputs(dataclasses.replace(RELATIVE, route_map="seen"), image_size=32)
-    assert seen_only.sighting_penalty("A_0", plan, frame, towards_wall).any()  # no plan: the wall is news
+    towards_wall = seen_only.seen_from("A_0", plan, trav, frame, facing_wall, fov=45.0)
+    assert len(towards_wall) == 40 and seen_only.sighting_penalty("A_0", plan, frame, towards_wall).any()  # news
     # with nothing seen the seen map's route runs straight through the wall at x = 0, the plan's through the door
     start, goal = np.array([-1.0, -1.0]), np.array([1.0, -1.0])
     straight = seen_only.route("A_0", plan, frame, start, 0.0, goal) * 2.0

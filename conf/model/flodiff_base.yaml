@@ -59,7 +59,7 @@ inputs:                  # how flona.data.inputs.PolicyInputs builds the inputs,
   seen_range: 3.0        #   metres: a ray meeting something nearer is a sighting
   seen_radius: 0.25      #   route cells this close to a sighting cost 1 + seen_weight times more
   seen_weight: 50.0
-  wall_margin: 0.1       #   sightings this close to a floor-plan wall are the plan's own (left out)
+  plan_margin: 0.3       #   on the floor plan, a sighting must be this much nearer than the plan's wall on its ray
 action_prior: route      # the chunk denoised is the residual to: route (the floor-plan route cue, steps of
 #                          normalizer.spacing) | goal (the straight line to the goal) | none (the paper: the chunk)
 diffusion:

@@ -14,12 +14,12 @@ Its settings travel in the checkpoint (``model.inputs``). Keys it returns (befor
 The route is planned on the floor plan (``route_map=floor_plan``) or on nothing but what the camera saw
 (``route_map=seen``: the floor plan masked, as Loc-Diff; free wherever nothing was seen), and goes around
 **sightings**: obstacles the camera saw on the way, points where a column's ray met something nearer than
-``seen_range``; route cells within ``seen_radius`` of one cost ``1 + seen_weight`` times more, except for
-sightings of the plan's own walls (within ``wall_margin``), which the plan already shows. At rollout the
-sightings come from an obstacle sensor (``evaluation.route_memory``); in training (``seen_every`` > 0) from the
-traversability map seen from the episode's past frames, every ``seen_every``-th back from the sample's (what a
-perfect sensor would have reported at the rollout's re-plans), as the ground-truth pose stands in for a
-localizer's.
+``seen_range`` and, on the floor plan, more than ``plan_margin`` nearer than the plan's own wall along that
+ray (what the plan shows is no news, and a wall seen a little short would narrow its doors); route cells within
+``seen_radius`` of a sighting cost ``1 + seen_weight`` times more. At rollout the sightings come from an
+obstacle sensor (``evaluation.route_memory``); in training (``seen_every`` > 0) from the traversability map seen
+from the episode's past frames, every ``seen_every``-th back from the sample's (what a perfect sensor would have
+reported at the rollout's re-plans), as the ground-truth pose stands in for a localizer's.
 """
 
 from __future__ import annotations
@@ -28,8 +28,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-import cv2
 
 from flona.data.transforms import prepare_image
 from flona.map_frame import MapFrame
@@ -55,7 +53,7 @@ class InputConfig:
     seen_range: float = 3.0  # metres: a column's ray meeting something nearer is a sighting
     seen_radius: float = 0.25  # metres: route cells this close to a sighting cost more ...
     seen_weight: float = 50.0  # ... 1 + this many times
-    wall_margin: float = 0.1  # metres: sightings this close to a floor-plan wall are the plan's own
+    plan_margin: float = 0.3  # metres: on the floor plan, a sighting must be this much nearer than its wall
 
     def __post_init__(self):
         if self.condition not in CONDITIONS:
@@ -69,10 +67,10 @@ class InputConfig:
         if self.route_map not in ROUTE_MAPS:
             raise ValueError(f"model.inputs.route_map must be one of {ROUTE_MAPS}, got {self.route_map!r}")
         if (self.seen_every < 0 or self.seen_columns < 1 or self.seen_range <= 0 or self.seen_radius < 0
-                or self.seen_weight < 0 or self.wall_margin < 0):
+                or self.seen_weight < 0 or self.plan_margin < 0):
             raise ValueError("model.inputs: seen_every >= 0, seen_columns >= 1, seen_range > 0 and seen_radius, "
-                             f"seen_weight, wall_margin >= 0 required, got {self.seen_every}, {self.seen_columns}, "
-                             f"{self.seen_range}, {self.seen_radius}, {self.seen_weight}, {self.wall_margin}")
+                             f"seen_weight, plan_margin >= 0 required, got {self.seen_every}, {self.seen_columns}, "
+                             f"{self.seen_range}, {self.seen_radius}, {self.seen_weight}, {self.plan_margin}")
 
     @property
     def uses_route(self) -> bool:
@@ -84,18 +82,6 @@ def to_robot_frame(points: np.ndarray, position: np.ndarray, yaw: float) -> np.n
     c, s = math.cos(yaw), math.sin(yaw)
     d = np.asarray(points, np.float64) - position
     return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
-
-
-def sighting_points(positions: np.ndarray, yaws: np.ndarray, angles: np.ndarray, distances: np.ndarray,
-                    max_range: float) -> np.ndarray:
-    """(K, 2) world metres where the rays of (P, N) column ``distances`` (metres along each ray, at (N,) column
-    ``angles`` from the heading) met something nearer than ``max_range``, from (P, 2) ``positions`` facing (P,)
-    ``yaws``."""
-    rays = np.asarray(yaws, np.float64)[:, None] + np.asarray(angles, np.float64)[None]
-    d = np.asarray(distances, np.float64)
-    seen = d < max_range
-    points = np.asarray(positions, np.float64)[:, None] + d[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
-    return points[seen]
 
 
 def goal_vector(position: np.ndarray, yaw: float, goal: np.ndarray) -> np.ndarray:
@@ -112,8 +98,7 @@ class PolicyInputs:
         self.cfg, self.image_size = cfg, image_size
         self._plans: dict[str, np.ndarray] = {}
         self._routes: dict[str, RouteGrid] = {}
-        self._near_walls: dict[str, np.ndarray] = {}
-        self._casters: dict[str, RayCaster] = {}
+        self._casters: dict[tuple[str, str], RayCaster] = {}  # (scene, floor_plan | obstacles) -> its caster
 
     def frame(self, image: np.ndarray) -> np.ndarray:
         """(R, R, 3) uint8 camera frame -> (3, S, S) float32 (centre crop, resize, ImageNet normalisation)."""
@@ -132,33 +117,38 @@ class PolicyInputs:
             self._routes[scene] = RouteGrid(walls, frame, c.route_radius, c.route_cell, c.route_clearance)
         return self._routes[scene]
 
-    def sighting_penalty(self, scene: str, plan: np.ndarray, frame: MapFrame, points: np.ndarray) -> np.ndarray:
-        """(n,) extra cost of the scene's route-grid cells near sightings ((K, 2) world metres), those of the
-        floor plan's own walls left out where the route is planned on it."""
-        c = self.cfg
-        grid = self.route_grid(scene, plan, frame)
-        points = np.asarray(points, np.float64).reshape(-1, 2)
-        if c.route_map == "floor_plan" and len(points):
-            if scene not in self._near_walls:
-                metres = cv2.distanceTransform((plan > 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-                self._near_walls[scene] = metres * frame.resolution < c.wall_margin
-            rows, cols = frame.world_to_index(points)
-            inside = frame.contains(points)
-            on_wall = self._near_walls[scene][np.clip(rows, 0, frame.height - 1), np.clip(cols, 0, frame.width - 1)]
-            points = points[inside & ~on_wall]
-        return np.where(grid.cells_near(points, c.seen_radius), c.seen_weight, 0.0)
+    def _caster(self, scene: str, what: str, occupancy: np.ndarray, frame: MapFrame) -> RayCaster:
+        if (scene, what) not in self._casters:
+            self._casters[(scene, what)] = RayCaster(occupancy, frame, self.cfg.seen_range + self.cfg.plan_margin)
+        return self._casters[(scene, what)]
 
-    def seen_from(self, scene: str, obstacles: np.ndarray, frame: MapFrame, poses: np.ndarray,
+    def sightings(self, scene: str, plan: np.ndarray, frame: MapFrame, poses: np.ndarray, angles: np.ndarray,
+                  distances: np.ndarray) -> np.ndarray:
+        """(K, 2) world metres of the sightings (see the module doc) of (P, N) ``distances`` (metres along the
+        rays of (N,) column ``angles`` from the heading) seen from (P, 3) ``poses`` [x, y, yaw]."""
+        c = self.cfg
+        poses, d = np.asarray(poses, np.float64).reshape(-1, 3), np.asarray(distances, np.float64)
+        rays = poses[:, 2:3] + np.asarray(angles, np.float64)[None]
+        keep = d < c.seen_range
+        if c.route_map == "floor_plan":
+            walls = self._caster(scene, "floor_plan", plan, frame).cast(poses[:, :2], rays)
+            keep &= d < walls - c.plan_margin
+        points = poses[:, None, :2] + d[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
+        return points[keep]
+
+    def seen_from(self, scene: str, plan: np.ndarray, obstacles: np.ndarray, frame: MapFrame, poses: np.ndarray,
                   fov: float) -> np.ndarray:
         """(K, 2) sightings a perfect sensor reports from (P, 3) ``poses`` [x, y, yaw]: the rays of
         ``seen_columns`` columns over ``fov`` degrees cast on ``obstacles`` (the traversability map)."""
-        c = self.cfg
-        if scene not in self._casters:
-            self._casters[scene] = RayCaster(obstacles, frame, c.seen_range)
-        angles = column_angles(c.seen_columns, fov)
+        angles = column_angles(self.cfg.seen_columns, fov)
         poses = np.asarray(poses, np.float64).reshape(-1, 3)
-        distances = self._casters[scene].cast(poses[:, :2], poses[:, 2:3] + angles[None])
-        return sighting_points(poses[:, :2], poses[:, 2], angles, distances, c.seen_range)
+        distances = self._caster(scene, "obstacles", obstacles, frame).cast(poses[:, :2], poses[:, 2:3] + angles[None])
+        return self.sightings(scene, plan, frame, poses, angles, distances)
+
+    def sighting_penalty(self, scene: str, plan: np.ndarray, frame: MapFrame, points: np.ndarray) -> np.ndarray:
+        """(n,) extra cost of the scene's route-grid cells within ``seen_radius`` of sightings ((K, 2) metres)."""
+        grid = self.route_grid(scene, plan, frame)
+        return np.where(grid.cells_near(points, self.cfg.seen_radius), self.cfg.seen_weight, 0.0)
 
     def route(self, scene: str, plan: np.ndarray, frame: MapFrame, position: np.ndarray, yaw: float,
               goal: np.ndarray, grid: RouteGrid | None = None) -> np.ndarray:

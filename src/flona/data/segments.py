@@ -107,7 +107,8 @@ class SegmentSampler:
         traj = self.trajectory(scene, k)
         frames = np.arange(t, -1, -every)[::-1]
         poses = np.column_stack([traj[frames, :2], trajectory_yaws(traj[frames])])
-        penalty = self.inputs.sighting_penalty(scene, plan, frame, self.inputs.seen_from(scene, trav, frame, poses, fov))
+        seen = self.inputs.seen_from(scene, plan, trav, frame, poses, fov)
+        penalty = self.inputs.sighting_penalty(scene, plan, frame, seen)
         if not penalty.any():
             return None
         grid = self.inputs.route_grid(scene, plan, frame)

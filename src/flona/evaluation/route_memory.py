@@ -8,8 +8,8 @@ only. ``RouteMemory`` remembers, per episode, two kinds of evidence of what else
   the robot along it and the route grid's cells within ``radius`` of it cost ``1 + weight`` times more;
 - **sightings** (a ``sensor``): per image column, the distance to the nearest obstacle seen by the camera
   (``ObstacleSensor``: the oracle on the traversability map, or a network), placed in the world from the pose
-  estimate and weighed as ``flona.data.inputs`` describes (``PolicyInputs.sighting_penalty``: the same rule the
-  training samples' route cues follow). The camera looks ahead, so furniture is avoided before the robot
+  estimate and weighed as ``flona.data.inputs`` describes (``PolicyInputs.sightings`` and ``sighting_penalty``:
+  the rule the training samples' route cues follow). The camera looks ahead, so furniture is avoided before the robot
   reaches it.
 
 Costs, not walls: where there is no other way the route still goes through (a wrong sighting cannot cut the
@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from flona.data.inputs import PolicyInputs, sighting_points
+from flona.data.inputs import PolicyInputs
 from flona.evaluation.rollout import Observation
 from flona.planning.raycast import RayCaster, column_angles
 from flona.map_frame import MapFrame
@@ -117,8 +117,8 @@ class RouteMemory:
                 self._bumps.setdefault(obs.key, []).append(bump)
                 new = np.where(base.cells_near(bump[None], self.radius), self.weight, new)
             if sightings is not None:
-                points = sighting_points(obs.position[None], np.array([obs.yaw]), self.sensor.angles,
-                                         sightings[i][None], c.seen_range)
+                points = self.inputs.sightings(obs.scene, obs.floor_plan, obs.map_frame, np.array([[*obs.position,
+                                               obs.yaw]]), self.sensor.angles, sightings[i][None])
                 new = np.maximum(new, self.inputs.sighting_penalty(obs.scene, obs.floor_plan, obs.map_frame, points))
             if (new > marks).any():
                 np.maximum(marks, new, out=marks)
