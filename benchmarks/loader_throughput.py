@@ -12,8 +12,8 @@ the samples/s that optimiser steps of the default model consume on the same mach
 ``--fit`` times whole trainings instead (``python -m flona.train``, a fresh process each, ``--fit-steps`` steps,
 the first ``--warmup`` not timed, no validation or checkpoints in between): samples/s per loader-worker count
 (``--workers``, one process), then per process count (``--processes``: ``trainer=ddp trainer.accelerator=cpu
-trainer.devices=P``, gloo, each process ``data.batch_size`` samples a step and ``cores / P`` threads), counting
-the samples of every process. ``--tiny`` trains the test suite's tiny model at 32 px instead of the default one.
+trainer.devices=P``, gloo, each process ``data.batch_size`` samples a step and ``cores / P`` threads unless
+``--threads``), counting the samples of every process. ``--tiny`` trains the test suite's tiny model at 32 px instead of the default one.
 """
 
 from __future__ import annotations
@@ -118,13 +118,15 @@ def fit_rates(args) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         base = None
         for w in args.workers:
+            threads = args.threads or cores
             rate = fit_rate(args.root, [*common, f"data.num_workers={w}"], args.fit_steps, args.warmup, Path(tmp),
-                            cores)
+                            threads)
             base = base or rate
-            print(f"training, 1 process, {w} loader worker(s): {rate:.1f} samples/s ({rate / base:.2f}x)")
+            print(f"training, 1 process ({threads} thread(s)), {w} loader worker(s): {rate:.1f} samples/s "
+                  f"({rate / base:.2f}x)")
         base = None
         for p in args.processes:
-            threads = max(1, cores // p)
+            threads = args.threads or max(1, cores // p)
             rate = fit_rate(args.root, [*common, f"data.num_workers={args.processes_workers}", "trainer=ddp",
                                         "trainer.accelerator=cpu", f"trainer.devices={p}"],
                             args.fit_steps, args.warmup, Path(tmp), threads)
@@ -148,6 +150,8 @@ def main() -> None:
                         help="data.segments_per_episode (samples per episode and epoch; more for a small world)")
     parser.add_argument("--batch-size", type=int, default=None, help="--fit: data.batch_size (per process)")
     parser.add_argument("--tiny", action="store_true", help="--fit: the tests' tiny model at 32 px")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="--fit: torch threads per process (default: the cores shared out between the processes)")
     args = parser.parse_args()
     if args.fit:
         return fit_rates(args)

@@ -29,8 +29,8 @@ def main() -> None:
         if args.root is None:
             generate_world(root, compose("generate", ["world=tiny"]).world, seed=0, workers=2, show_progress=False)
         base = None
-        for w in args.workers:
-            s = resize_dataset(root, Path(tmp) / f"copy_w{w}", args.size, workers=w, show_progress=False)
+        for i, w in enumerate(args.workers):
+            s = resize_dataset(root, Path(tmp) / f"copy_{i}_w{w}", args.size, workers=w, show_progress=False)
             rate = s["images"] / s["seconds"]
             base = base or rate
             print(f"resize to {args.size} px, {w} worker(s): {s['images']} images of {s['trajectories']} trajectories "
