@@ -55,6 +55,8 @@ evaluation:
   loc_astar:              # the Loc-A* planner (on the floor plan, dilated by the robot radius)
     robot_radius: 0.18
     cell: 0.05
+    bump_radius: 0.0      # > 0: with bump memory (a disc this many metres round each bump leaves its floor plan;
+    #                       0: the paper's Loc-A*)
 localization:            # +experiment=f3loc: the localizer's offline evaluation
   split: test
   frames_per_scene: 64    # single-frame recall

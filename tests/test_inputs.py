@@ -410,3 +410,19 @@ def test_look_first_turns_the_robot_before_it_moves_out_of_view():
     assert turned.shape == left.shape and np.linalg.norm(turned[-1] - position) == pytest.approx(0.032)
     assert np.allclose(np.arctan2(*(turned[0] - position)[::-1]), np.pi / 2)  # a few mm towards the way it leads
     assert look_first(left, position, np.pi / 2, np.radians(22.5)) is left  # already facing it
+
+
+def test_loc_astar_with_bump_memory_plans_round_its_bump(two_rooms):
+    from flona.evaluation.agents import LocAStarAgent
+
+    plan, frame = two_rooms
+    start, goal = np.array([-2.6, -1.0]), np.array([-0.4, -1.0])
+    plain, memory = LocAStarAgent(), LocAStarAgent(bump_radius=0.3)
+    first = _observation(plan, frame, start, 0.0, goal, new_episode=True)
+    assert np.allclose(plain.plan([first])[0], memory.plan([first])[0])  # no bump yet: the paper's Loc-A*
+    bumped = _observation(plan, frame, start, math.pi / 2, goal, turned=True, bump_bearing=-math.pi / 2)
+    around = memory.plan([bumped])[0]
+    assert np.abs(around[:, 1] + 1.0).max() > 0.25  # leaves the straight line to pass the bump
+    assert np.abs(plain.plan([bumped])[0][:, 1] + 1.0).max() < 0.05  # the plain one drives on into it
+    again = memory.plan([_observation(plan, frame, start, 0.0, goal, new_episode=True)])[0]
+    assert np.allclose(again, plain.plan([first])[0])  # a new episode forgets

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections import deque
 from typing import Protocol
 
+import cv2
 import numpy as np
 import torch
 from scipy import ndimage
@@ -46,23 +47,44 @@ class LocAStarAgent:
 
     An estimate or goal off the free space is moved to the nearest free cell of the goal's region first
     (a noisy pose may lie in a wall or outside the building); the path still starts at the estimate.
+
+    With ``bump_radius`` > 0 it has a bump memory as the route-cue agents do (``RouteMemory``'s rule for where a
+    bump lies), but as A* knows no costs, the floor plan loses a disc of ``bump_radius`` around each bump of the
+    episode (where that cuts the goal off, the pose is moved to the nearest free cell of the goal's region, as
+    above).
     """
 
     context_size = 0
     uses_images = False
 
     def __init__(self, robot_radius: float = 0.18, cell: float = 0.05, spacing: float = 0.045,
-                 horizon: int = 32, smooth: bool = True):
-        if robot_radius < 0 or cell <= 0 or spacing <= 0 or horizon < 1:
-            raise ValueError(f"LocAStarAgent: robot_radius >= 0, cell > 0, spacing > 0 and horizon >= 1 required, "
-                             f"got {robot_radius}, {cell}, {spacing}, {horizon}")
+                 horizon: int = 32, smooth: bool = True, bump_radius: float = 0.0):
+        if robot_radius < 0 or cell <= 0 or spacing <= 0 or horizon < 1 or bump_radius < 0:
+            raise ValueError(f"LocAStarAgent: robot_radius >= 0, cell > 0, spacing > 0, horizon >= 1 and "
+                             f"bump_radius >= 0 required, got {robot_radius}, {cell}, {spacing}, {horizon}, "
+                             f"{bump_radius}")
         self.radius, self.cell, self.spacing, self.horizon, self.smooth = robot_radius, cell, spacing, horizon, smooth
+        self.bump_radius = bump_radius
         self._regions: dict[str, GridRegions] = {}
+        self._bumped: dict[int, tuple[list[np.ndarray], GridRegions]] = {}  # episode -> bumps, regions without them
 
     def _regions_of(self, obs: Observation) -> GridRegions:
+        if obs.new_episode:
+            self.forget(obs.key)
         if obs.scene not in self._regions:
             self._regions[obs.scene] = _floor_plan_regions(obs.floor_plan, obs.map_frame, self.radius, self.cell)
-        return self._regions[obs.scene]
+        if self.bump_radius > 0 and obs.turned and obs.bump_bearing is not None:
+            bearing = obs.yaw + obs.bump_bearing
+            bumps = self._bumped.get(obs.key, ([], None))[0]
+            bumps.append(obs.position + self.radius * np.array([np.cos(bearing), np.sin(bearing)]))
+            frame = obs.map_frame
+            fine = self._regions[obs.scene].grid.fine.astype(np.uint8)
+            for bump in bumps:
+                col, row = np.round(frame.world_to_pixel(bump)).astype(int)
+                cv2.circle(fine, (int(col), int(row)), int(round(self.bump_radius / frame.resolution)), 0, -1)
+            grid = PlanningGrid.from_free_space(fine > 0, frame, self.cell)
+            self._bumped[obs.key] = (bumps, GridRegions(grid, ndimage.label(grid.free)[0]))
+        return self._bumped[obs.key][1] if obs.key in self._bumped else self._regions[obs.scene]
 
     def path(self, obs: Observation) -> np.ndarray:
         """(N, 2) metres from the estimate to the goal."""
@@ -85,7 +107,7 @@ class LocAStarAgent:
         return plans
 
     def forget(self, key: int) -> None:
-        pass
+        self._bumped.pop(key, None)
 
 
 def look_first(plan: np.ndarray, position: np.ndarray, yaw: float, half_view: float, ahead: float = 0.3,
