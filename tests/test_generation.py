@@ -159,7 +159,7 @@ def test_resume_after_interrupted_run(micro_world, tmp_path, monkeypatch):
 
 def test_val_scenes_come_after_and_leave_the_others_as_they_were():
     without = plan_world(world_cfg(["world.val_scenes=0"]), 0)
-    small = compose("generate", ["world=small"]).world
+    small = compose("generate", ["world=small", "world.val_scenes=3"]).world  # 3 val scenes, whatever the preset's
     tasks = plan_world(small, 0)
     assert [t.split for t in tasks].count("val") == 3 and [t.split for t in tasks[-3:]] == ["val"] * 3
     assert [t.size_class for t in tasks[-3:]] == ["small", "medium", "large"]  # the train shares of sizes
