@@ -66,6 +66,25 @@ def test_normalizer_round_trip_and_range():
     assert {"spacing", "low", "high"} <= set(norm.state_dict())
 
 
+def test_normalizer_fit_and_clamped_share():
+    norm = ActionNormalizer()
+    waypoints = make_batch(16)["waypoints"]
+    norm.fit(waypoints, quantile=0.0, margin=0.0)
+    actions = norm.encode(waypoints)
+    assert actions.min() == pytest.approx(-1.0, abs=1e-5) and actions.max() == pytest.approx(1.0, abs=1e-5)
+    assert float(norm.clamped_share(actions)) == 0.0
+    norm.fit(waypoints, quantile=0.1, margin=0.0)  # a tenth of the steps outside on each side
+    assert 0.1 < float(norm.clamped_share(norm.encode(waypoints))) < 0.3  # about 2 x 10 % of the values
+
+
+def test_sampling_counts_the_values_held_at_the_clip():
+    policy = tiny_policy(inputs=dict(condition="relative"), action_prior="route")
+    assert policy.clamped_share is None
+    batch = {k: v for k, v in make_batch().items() if k not in ("waypoints", "distance")}
+    policy.predict_action_chunk(batch, num_samples=2, generator=seeded())
+    assert 0.0 <= policy.clamped_share <= 1.0
+
+
 def test_normalizer_rejects_bad_input():
     with pytest.raises(ValueError, match="high > low"):
         ActionNormalizer(low=[1, 1], high=[0, 2])

@@ -116,8 +116,14 @@ def evaluate(cfg: DictConfig) -> dict:
                                 progress=bool(ev.progress))
     table = markdown_table(metrics)  # also in run_dir/metrics.md
     loggers = build_loggers(cfg)
+    logged = scalars(metrics)
+    share = getattr(getattr(agent, "policy", None), "clamped_share", None)
+    if share is not None:  # of the plans made in this process (a resumed run: of its new episodes)
+        logged["rollout/clamped_share"] = share
+        atomic_write_json(run_dir / "policy_stats.json", {"clamped_share": share})
+        print(f"sampled actions held at the bounds of the action range: {100 * share:.2f} %")
     for logger in loggers:
-        logger.log_metrics(scalars(metrics), step=0)
+        logger.log_metrics(logged, step=0)
     plots = run_dir / "plots" / "episodes.png"
     if plots.is_file():
         log_images(loggers, {"rollout/episodes": read_image(plots)}, step=0)

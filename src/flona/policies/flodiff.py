@@ -26,189 +26,26 @@ add its pose error, reported separately as val/pose_error).
 from __future__ import annotations
 
 import copy
-import dataclasses
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import lightning as L
 import torch
 import torch.nn.functional as F
-from diffusers import DDIMScheduler, DDPMScheduler
-from diffusers.utils.torch_utils import randn_tensor
 from omegaconf import DictConfig, ListConfig, OmegaConf
-from torch import nn
 
 from flona.config import to_dataclass
 from flona.data.inputs import InputConfig
 from flona.lr_schedules import check_lr_schedule, with_lr_schedule
-from flona.networks import ConditionalUnet1D, ContextFusion, FloorPlanEncoder, MLPHead, ObservationEncoder
 from flona.networks.modes import evaluation_mode
+from flona.policies.network import Encoded, FloDiffNet
 from flona.policies.normalizer import ActionNormalizer
 from flona.policies.priors import (PRIORS, rotate, route_reference, straight_ahead_reference,
                                  straight_line_reference)
+from flona.policies.sampling import Diffusion
+from flona.policies.settings import (DiffusionConfig, EMAConfig, EncoderConfig, FusionConfig, HeadsConfig,
+                                     LossWeights, LRSchedulerConfig, NormalizerConfig, OptimizerConfig, UNetConfig)
 
 VARIANTS = ("naive", "loc", "loc_diff")
-
-
-@dataclass
-class EncoderConfig:
-    name: str = "efficientnet_b0"
-    norm: str = "group"          # batch | group (GroupNorm, the authors' choice)
-    groups: int = 8
-    channels_last: bool = True
-    pretrained: bool = False     # the paper trains from scratch
-
-
-@dataclass
-class FusionConfig:
-    num_layers: int = 4
-    num_heads: int = 4
-    ff_mult: int = 4
-    dropout: float = 0.1
-    positional: str = "sinusoidal"  # sinusoidal | learned
-
-
-@dataclass
-class UNetConfig:
-    down_dims: tuple[int, ...] = (64, 128, 256)
-    kernel_size: int = 3
-    groups: int = 8
-    step_embed_dim: int = 256
-    film_scale: bool = False     # False: additive FiLM (the authors' code); True: scale and bias
-
-
-@dataclass
-class HeadsConfig:
-    distance_hidden: tuple[int, ...] = (64, 16)
-    pose_hidden: tuple[int, ...] = (64, 16)
-    detach_pose: bool = False    # naive: stop the diffusion loss's gradient through the predicted pose
-
-
-@dataclass
-class NormalizerConfig:
-    spacing: float = 0.045
-    low: tuple[float, ...] = (-2.5, -4.0)
-    high: tuple[float, ...] = (5.0, 4.0)
-    fit: bool = False            # true: low/high from the training data's steps before training (kept in the checkpoint)
-    fit_margin: float = 0.1      # share of the fitted range added on both sides
-    fit_quantile: float = 0.0    # share of the steps left outside the fitted range on each side (0: min to max)
-
-
-SAMPLERS = ("ddpm", "ddim")
-
-
-def check_sampler(inference: str, steps: int, train_steps: int,
-                  keys: tuple[str, str] = ("model.diffusion.inference", "model.diffusion.num_inference_steps")):
-    """Raise a ValueError naming ``keys`` unless ``inference`` is a sampler and 1 <= ``steps`` <= ``train_steps``."""
-    if inference not in SAMPLERS:
-        raise ValueError(f"{keys[0]} must be one of {SAMPLERS}, got {inference!r}")
-    if not isinstance(steps, int) or not 1 <= steps <= train_steps:
-        raise ValueError(f"{keys[1]} must be an integer from 1 to model.diffusion.num_train_timesteps "
-                         f"({train_steps}), got {steps!r}")
-
-
-@dataclass
-class DiffusionConfig:
-    num_train_timesteps: int = 10
-    beta_schedule: str = "squaredcos_cap_v2"
-    clip_sample: bool = True
-    inference: str = "ddpm"      # ddpm | ddim
-    num_inference_steps: int = 10  # denoising steps at inference, 1..num_train_timesteps
-
-    def __post_init__(self):
-        check_sampler(self.inference, self.num_inference_steps, self.num_train_timesteps)
-
-
-@dataclass
-class LossWeights:
-    diffusion: float = 1.0       # the authors' code: 0.999
-    distance: float = 0.001
-    pose: float = 0.005          # naive only
-
-
-@dataclass
-class OptimizerConfig:
-    lr: float = 1e-4
-    weight_decay: float = 0.01
-    betas: tuple[float, ...] = (0.9, 0.999)
-    fused: bool = True           # one fused kernel for all parameters (CPU and CUDA), ~3x faster steps
-
-
-@dataclass
-class LRSchedulerConfig:
-    name: str = "constant"       # constant (paper) | cosine (authors' code, with warm-up)
-    warmup_epochs: float = 4.0
-    min_lr_ratio: float = 0.0
-
-
-@dataclass
-class EMAConfig:
-    enabled: bool = False
-    power: float = 0.75          # decay = 1 - (1 + step / inv_gamma) ** -power, capped at max_decay
-    inv_gamma: float = 1.0
-    max_decay: float = 0.9999
-
-
-class Encoded(NamedTuple):
-    """What the networks compute from the observations before denoising."""
-    context: torch.Tensor            # (B, d_model) pooled transformer output
-    cond: torch.Tensor               # (B, d_model) c_t after the pose/goal projection
-    pose: torch.Tensor | None        # (B, 4) naive: predicted [position, heading point] / pose_scale
-
-
-class FloDiffNet(nn.Module):
-    """All trainable parts: psi, phi, fusion, the pose/goal projection, the U-Net and the heads."""
-
-    def __init__(self, variant: str, context_size: int, d_model: int, floor_plan_input: str,
-                 encoder: EncoderConfig, fusion: FusionConfig, unet: UNetConfig, heads: HeadsConfig,
-                 relative_features: int = 0):
-        super().__init__()
-        enc = dataclasses.asdict(encoder)
-        self.obs_encoder = ObservationEncoder(d_model=d_model, **enc)
-        # Loc-Diff masks the floor-plan token everywhere, so it has no floor-plan encoder to train.
-        self.plan_encoder = (None if variant == "loc_diff"
-                             else FloorPlanEncoder(floor_plan_input, d_model=d_model, **enc))
-        self.fusion = ContextFusion(d_model, max_tokens=context_size + 2, **dataclasses.asdict(fusion))
-        # absolute: [position, goal, heading point] -> one Linear (the paper); relative: features embedded first
-        self.features = (nn.Sequential(nn.Linear(relative_features, 128), nn.Mish(), nn.Linear(128, 128))
-                         if relative_features else None)
-        self.condition = nn.Linear(d_model + (128 if relative_features else 6), d_model)
-        self.unet = ConditionalUnet1D(action_dim=2, cond_dim=d_model, **dataclasses.asdict(unet))
-        self.distance_head = MLPHead(d_model, 1, heads.distance_hidden)
-        self.pose_head = MLPHead(d_model, 4, heads.pose_hidden) if variant == "naive" else None
-        self.detach_pose = heads.detach_pose
-
-    def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
-        """psi on single frames: (N, 3, S, S) normalised frames -> (N, d_model) tokens (each frame alone)."""
-        return self.obs_encoder.encoder(frames)
-
-    def encode_floor_plan(self, floor_plan: torch.Tensor, current_frame: torch.Tensor | None) -> torch.Tensor:
-        """phi: (B, 3, S, S) floor plan [+ (B, 3, S, S) current frame with rgb_and_plan] -> (B, d_model)."""
-        if self.plan_encoder is None:
-            raise ValueError("the loc_diff variant masks the floor plan: it has no floor-plan encoder")
-        return self.plan_encoder(floor_plan, current_frame)
-
-    def encode(self, obs_tokens: torch.Tensor, plan_token: torch.Tensor | None, goal: torch.Tensor | None,
-               pose: torch.Tensor | None, features: torch.Tensor | None = None) -> Encoded:
-        """Tokens -> context -> c_t. ``obs_tokens`` (B, C+1, d_model) per frame (``encode_frames``), oldest
-        first; ``plan_token`` (B, d_model) (``encode_floor_plan``), None means mask it. Absolute: ``goal``
-        (B, 2) and ``pose`` (B, 4) [position, heading point] in pose_scale units, ``pose`` None means
-        predict it (naive). Relative: ``features`` (B, F), the robot-frame goal and route."""
-        b = obs_tokens.shape[0]
-        mask = None
-        if plan_token is None:
-            plan_token = obs_tokens.new_zeros(b, obs_tokens.shape[2])
-            mask = torch.zeros(b, obs_tokens.shape[1] + 1, dtype=torch.bool, device=obs_tokens.device)
-            mask[:, -1] = True
-        context = self.fusion(torch.cat([obs_tokens, plan_token[:, None]], dim=1), mask)
-        if self.features is not None:
-            return Encoded(context, self.condition(torch.cat([context, self.features(features)], dim=1)), None)
-        predicted = None
-        if pose is None:
-            predicted = self.pose_head(context)
-            pose = predicted.detach() if self.detach_pose else predicted
-        cond = self.condition(torch.cat([context, pose[:, :2], goal, pose[:, 2:]], dim=1))
-        return Encoded(context, cond, predicted)
 
 
 def _plain(value: Any) -> Any:
@@ -272,29 +109,20 @@ class FloDiffPolicy(L.LightningModule):
         self.ema_net = copy.deepcopy(self.net).requires_grad_(False) if self.ema_cfg.enabled else None
         n = self.normalizer_cfg
         self.normalizer = ActionNormalizer(n.spacing, n.low, n.high)
-        d = self.diffusion_cfg
-        self.noise_scheduler = DDPMScheduler(**self._scheduler_kwargs)
-        self.set_sampler(d.inference, d.num_inference_steps)
-
-    @property
-    def _scheduler_kwargs(self) -> dict:
-        d = self.diffusion_cfg
-        return dict(num_train_timesteps=d.num_train_timesteps, beta_schedule=d.beta_schedule,
-                    prediction_type="epsilon", clip_sample=d.clip_sample)
+        self.diffusion = Diffusion(self.diffusion_cfg)
+        self._sampling_counts = None  # (values sampled, values at the clip's bounds), summed on the device
 
     def set_sampler(self, inference: str | None = None, num_inference_steps: int | None = None,
                     keys: tuple[str, str] = ("model.diffusion.inference", "model.diffusion.num_inference_steps")):
         """Sample with ``inference`` (ddpm | ddim) in ``num_inference_steps`` steps from now on (None: keep the
         current one); the weights are the same, only the reverse process changes. ``keys`` name the
         settings in errors. The scheduler's timesteps are computed here, once."""
-        d = self.diffusion_cfg
-        inference = d.inference if inference is None else inference
-        steps = d.num_inference_steps if num_inference_steps is None else num_inference_steps
-        check_sampler(inference, steps, d.num_train_timesteps, keys)
-        self.diffusion_cfg = dataclasses.replace(d, inference=inference, num_inference_steps=steps)
-        scheduler = (DDPMScheduler if inference == "ddpm" else DDIMScheduler)(**self._scheduler_kwargs)
-        scheduler.set_timesteps(steps)
-        self.sample_scheduler = scheduler
+        self.diffusion_cfg = self.diffusion.set_sampler(inference, num_inference_steps, keys)
+
+    @property
+    def sample_scheduler(self):
+        """The reverse process's scheduler (its ``timesteps`` are the denoising steps of a sample)."""
+        return self.diffusion.sampler
 
     # ---------------------------------------------------------------- inputs
 
@@ -416,16 +244,9 @@ class FloDiffPolicy(L.LightningModule):
         the range is that of the residual to the prior, between its ``fit_quantile`` and 1 - ``fit_quantile``
         quantiles (rare large steps would otherwise squeeze the typical ones into a sliver of [-1, 1])."""
         n = self.normalizer_cfg
-        spacing = float(self.normalizer.spacing)
         waypoints = labels["waypoints"].float()
         prior = self.prior({k: v.float() for k, v in labels.items()})
-        steps = (waypoints if prior is None else waypoints - prior) / spacing
-        deltas = torch.diff(steps, dim=1, prepend=torch.zeros_like(steps[:, :1])).reshape(-1, 2)
-        q = torch.tensor([n.fit_quantile, 1.0 - n.fit_quantile])
-        low, high = torch.quantile(deltas, q, dim=0)
-        width = (high - low).clamp(min=1e-3)
-        self.normalizer.low.copy_(low - n.fit_margin * width)
-        self.normalizer.high.copy_(high + n.fit_margin * width)
+        self.normalizer.fit(waypoints if prior is None else waypoints - prior, n.fit_quantile, n.fit_margin)
 
     # ---------------------------------------------------------------- training
 
@@ -441,13 +262,14 @@ class FloDiffPolicy(L.LightningModule):
             noise = torch.randn(actions.shape, generator=generator).to(actions)
             steps = torch.randint(0, self.diffusion_cfg.num_train_timesteps, (b,), generator=generator)
             steps = steps.to(actions.device)
-        noisy = self.noise_scheduler.add_noise(actions, noise, steps)
+        noisy = self.diffusion.noise.add_noise(actions, noise, steps)
         diffusion = F.mse_loss(net.unet(noisy, steps, enc.cond), noise)
         predicted_distance = net.distance_head(enc.cond).squeeze(-1)
         distance = F.mse_loss(predicted_distance, batch["distance"])
         w = self.weights
         loss = w.diffusion * diffusion + w.distance * distance
         info = {"diffusion_loss": diffusion.detach(), "distance_loss": distance.detach(),
+                "clamped_share": self.normalizer.clamped_share(actions).detach(),
                 "distance_error": (predicted_distance - batch["distance"]).abs().mean().detach()}
         if enc.pose is not None:
             target = torch.cat([batch["position"], batch["heading_point"]], dim=1) / self.pose_scale
@@ -466,6 +288,14 @@ class FloDiffPolicy(L.LightningModule):
         """
         batch = self._prepare(batch, self._input_keys(training=True))
         return self._losses(self.net, batch, self._encode(self.net, batch), self.prior(batch), generator)
+
+    def on_train_start(self) -> None:
+        """The action range the training runs with, to every logger (``normalizer/low_x`` ...)."""
+        n = self.normalizer
+        values = {f"normalizer/{bound}_{axis}": float(getattr(n, bound)[i])
+                  for bound in ("low", "high") for i, axis in enumerate("xy")}
+        for logger in self.loggers:
+            logger.log_metrics(values, step=self.global_step)
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         loss, info = self(batch)
@@ -501,7 +331,7 @@ class FloDiffPolicy(L.LightningModule):
                       "ahead_": straight_ahead_reference(expert.shape[0], self.horizon, spacing, expert)}
         if "route" in batch:  # following the floor-plan route: what planning on the floor plan does
             references["route_"] = prior if self.action_prior == "route" else self._route_reference(batch)
-        metrics = {"diffusion_loss": info["diffusion_loss"], "distance_error": info["distance_error"]}
+        metrics = {k: info[k] for k in ("diffusion_loss", "distance_error", "clamped_share")}
         if "pose_error" in info:
             metrics["pose_error"] = info["pose_error"]
         for name, pred in references.items():
@@ -527,25 +357,21 @@ class FloDiffPolicy(L.LightningModule):
     def _sample(self, net: FloDiffNet, enc: Encoded, num_samples: int,
                 generator: torch.Generator | list[torch.Generator] | None, prior: torch.Tensor | None = None):
         """Denoise ``num_samples`` chunks per sample -> (B, num_samples, H, 2) robot-frame metres, added to
-        ``prior`` (B, H, 2) robot-frame metres when there is one.
-
-        ``generator``: one (CPU) generator for the whole batch, a list of B, one per sample (that sample's
-        initial and step noise come from its own generator alone, whatever else is in the batch), or None
-        (the global RNG)."""
-        b = enc.cond.shape[0]
-        if isinstance(generator, (list, tuple)):
-            if len(generator) != b:
-                raise ValueError(f"{len(generator)} generators for a batch of {b}: give one per sample")
-            generator = [g for g in generator for _ in range(num_samples)]  # one per chunk, in chunk order
-        cond = enc.cond.repeat_interleave(num_samples, dim=0)
-        shape = (b * num_samples, self.horizon, 2)
-        x = randn_tensor(shape, generator=generator, device=cond.device, dtype=torch.float32).to(cond)
-        scheduler = self.sample_scheduler  # its timesteps were set once (set_sampler)
-        for t in scheduler.timesteps:
-            eps = net.unet(x, t.to(cond.device), cond)
-            x = scheduler.step(eps, t, x, generator=generator).prev_sample
-        chunk = self.normalizer.decode(x).view(b, num_samples, self.horizon, 2)
+        ``prior`` (B, H, 2) robot-frame metres when there is one (``generator``: see ``Diffusion.sample``)."""
+        x = self.diffusion.sample(net.unet, enc.cond, num_samples, self.horizon, generator)
+        counts = torch.stack([torch.tensor(float(x.numel()), device=x.device), (x.abs() >= 1.0 - 1e-6).sum().float()])
+        self._sampling_counts = counts if self._sampling_counts is None else self._sampling_counts + counts
+        chunk = self.normalizer.decode(x).view(enc.cond.shape[0], num_samples, self.horizon, 2)
         return chunk if prior is None else chunk + prior[:, None]
+
+    @property
+    def clamped_share(self) -> float | None:
+        """Share of the values of every chunk sampled so far that the diffusion's clipping held at the bounds
+        of [-1, 1] (a large share tells an action range too narrow for what the policy wants); None before any."""
+        if self._sampling_counts is None:
+            return None
+        total, clamped = self._sampling_counts.tolist()
+        return clamped / total
 
     def _inference(self):
         """The inference net in eval mode (``evaluation_mode``)."""

@@ -42,6 +42,22 @@ class ActionNormalizer(nn.Module):
         deltas = torch.diff(steps, dim=1, prepend=torch.zeros_like(steps[:, :1]))
         return 2.0 * (deltas - self.low) / (self.high - self.low) - 1.0
 
+    def fit(self, waypoints: torch.Tensor, quantile: float = 0.0, margin: float = 0.1) -> None:
+        """Set [low, high] from (N, H, 2) robot-frame waypoints (metres): the range of their per-step deltas
+        between the ``quantile`` and 1 - ``quantile`` quantiles (rare large steps would otherwise squeeze the
+        typical ones into a sliver of [-1, 1]), ``margin`` of its width wider on both sides."""
+        self._check(waypoints, "waypoints")
+        steps = waypoints.float() / self.spacing
+        deltas = torch.diff(steps, dim=1, prepend=torch.zeros_like(steps[:, :1])).reshape(-1, 2)
+        low, high = torch.quantile(deltas, torch.tensor([quantile, 1.0 - quantile]), dim=0)
+        width = (high - low).clamp(min=1e-3)
+        self.low.copy_(low - margin * width)
+        self.high.copy_(high + margin * width)
+
+    def clamped_share(self, actions: torch.Tensor) -> torch.Tensor:
+        """() share of the normalised ``actions``' values outside [-1, 1]: what the diffusion's clipping cuts."""
+        return (actions.abs() > 1.0).float().mean()
+
     def decode(self, actions: torch.Tensor) -> torch.Tensor:
         """(B, H, 2) normalised deltas -> (B, H, 2) robot-frame waypoints in metres."""
         self._check(actions, "actions")

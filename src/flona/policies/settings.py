@@ -1,0 +1,104 @@
+"""The settings of a FloDiff policy (``conf/model/*.yaml``), one dataclass per section of the model config;
+``FloDiffPolicy`` checks every section against them (unknown keys are named in the error)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+@dataclass
+class EncoderConfig:
+    name: str = "efficientnet_b0"
+    norm: str = "group"          # batch | group (GroupNorm, the authors' choice)
+    groups: int = 8
+    channels_last: bool = True
+    pretrained: bool = False     # the paper trains from scratch
+
+
+@dataclass
+class FusionConfig:
+    num_layers: int = 4
+    num_heads: int = 4
+    ff_mult: int = 4
+    dropout: float = 0.1
+    positional: str = "sinusoidal"  # sinusoidal | learned
+
+
+@dataclass
+class UNetConfig:
+    down_dims: tuple[int, ...] = (64, 128, 256)
+    kernel_size: int = 3
+    groups: int = 8
+    step_embed_dim: int = 256
+    film_scale: bool = False     # False: additive FiLM (the authors' code); True: scale and bias
+
+
+@dataclass
+class HeadsConfig:
+    distance_hidden: tuple[int, ...] = (64, 16)
+    pose_hidden: tuple[int, ...] = (64, 16)
+    detach_pose: bool = False    # naive: stop the diffusion loss's gradient through the predicted pose
+
+
+@dataclass
+class NormalizerConfig:
+    spacing: float = 0.045
+    low: tuple[float, ...] = (-2.5, -4.0)
+    high: tuple[float, ...] = (5.0, 4.0)
+    fit: bool = False            # true: low/high from the training data's steps before training (kept in the checkpoint)
+    fit_margin: float = 0.1      # share of the fitted range added on both sides
+    fit_quantile: float = 0.0    # share of the steps left outside the fitted range on each side (0: min to max)
+
+
+SAMPLERS = ("ddpm", "ddim")
+
+
+def check_sampler(inference: str, steps: int, train_steps: int,
+                  keys: tuple[str, str] = ("model.diffusion.inference", "model.diffusion.num_inference_steps")):
+    """Raise a ValueError naming ``keys`` unless ``inference`` is a sampler and 1 <= ``steps`` <= ``train_steps``."""
+    if inference not in SAMPLERS:
+        raise ValueError(f"{keys[0]} must be one of {SAMPLERS}, got {inference!r}")
+    if not isinstance(steps, int) or not 1 <= steps <= train_steps:
+        raise ValueError(f"{keys[1]} must be an integer from 1 to model.diffusion.num_train_timesteps "
+                         f"({train_steps}), got {steps!r}")
+
+
+@dataclass
+class DiffusionConfig:
+    num_train_timesteps: int = 10
+    beta_schedule: str = "squaredcos_cap_v2"
+    clip_sample: bool = True
+    inference: str = "ddpm"      # ddpm | ddim
+    num_inference_steps: int = 10  # denoising steps at inference, 1..num_train_timesteps
+
+    def __post_init__(self):
+        check_sampler(self.inference, self.num_inference_steps, self.num_train_timesteps)
+
+
+@dataclass
+class LossWeights:
+    diffusion: float = 1.0       # the authors' code: 0.999
+    distance: float = 0.001
+    pose: float = 0.005          # naive only
+
+
+@dataclass
+class OptimizerConfig:
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    betas: tuple[float, ...] = (0.9, 0.999)
+    fused: bool = True           # one fused kernel for all parameters (CPU and CUDA), ~3x faster steps
+
+
+@dataclass
+class LRSchedulerConfig:
+    name: str = "constant"       # constant (paper) | cosine (authors' code, with warm-up)
+    warmup_epochs: float = 4.0
+    min_lr_ratio: float = 0.0
+
+
+@dataclass
+class EMAConfig:
+    enabled: bool = False
+    power: float = 0.75          # decay = 1 - (1 + step / inv_gamma) ** -power, capped at max_decay
+    inv_gamma: float = 1.0
+    max_decay: float = 0.9999
