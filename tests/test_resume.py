@@ -13,7 +13,7 @@ import torch
 
 import corruptions as C
 from flona.config import compose
-from flona.data.generation import generate_world
+from flona.data.generation import generate_world, plan_world
 from flona.evaluate import evaluate
 from flona.train import train
 from test_train import TINY_MODEL
@@ -49,17 +49,19 @@ def kill_once(cmd, cwd, ready, timeout=120.0):
 @pytest.mark.slow
 def test_generation_resumes_with_nothing_lost(tmp_path):
     reference = tmp_path / "reference"
-    generate_world(reference, compose("generate", ["world=tiny"]).world, seed=0, workers=1, show_progress=False)
+    world = compose("generate", ["world=tiny"]).world
+    generate_world(reference, world, seed=0, workers=1, show_progress=False)
+    n = len(plan_world(world, 0))  # the val scene included
     out = tmp_path / "out"
     cmd = _command("generate", "world=tiny", "seed=0", "workers=1", "progress=false", f"out_dir={out}",
                    f"hydra.run.dir={tmp_path / 'run'}")
-    scenes = out / "scenes_3"  # a scene folder appears there only once the scene is complete
+    scenes = out / f"scenes_{n}"  # a scene folder appears there only once the scene is complete
     kill_once(cmd, tmp_path, lambda: any(scenes.glob("*/*")))
     done = sorted(scenes.glob("*/*"))
     kept = {p: p.stat().st_mtime_ns for d in done for p in d.rglob("*") if p.is_file()}
-    assert 0 < len(done) < 3
+    assert 0 < len(done) < n
     finish = _run(cmd, tmp_path)
-    assert f"{3 - len(done)} generated now" in finish.stdout
+    assert f"{n - len(done)} generated now" in finish.stdout
     assert C.snapshot(out) == C.snapshot(reference)  # byte for byte what an uninterrupted run writes
     assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # the scenes finished before were kept
 
