@@ -17,17 +17,24 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # The main job: build the default world (if data/small holds none), train Loc-FloDiff(GT), roll it out
-# next to Loc-A*(GT) and the route follower (its route prior alone) on every test episode, print the
-# tables side by side and the policy against the follower pair by pair.
+# next to Loc-A*(GT) and the route follower (its route prior alone) on every test episode, each with and
+# without bump memory, print the tables side by side and the policy against the follower pair by pair.
 RUN := outputs/quickstart/$(shell date +%Y-%m-%d_%H-%M-%S)
+EVAL := $(PY) -m flona.evaluate
 run: install
 	$(PY) -m flona.train +experiment=loc_gt hydra.run.dir=$(RUN)/train_loc_gt
-	$(PY) -m flona.evaluate +experiment=loc_astar_gt hydra.run.dir=$(RUN)/eval_loc_astar_gt
-	$(PY) -m flona.evaluate +experiment=route_gt hydra.run.dir=$(RUN)/eval_route_gt
-	$(PY) -m flona.evaluate +experiment=loc_gt ckpt_path=$(RUN)/train_loc_gt/checkpoints/last.ckpt \
-		hydra.run.dir=$(RUN)/eval_loc_gt
-	$(PY) -m flona.report $(RUN)/eval_loc_astar_gt $(RUN)/eval_route_gt $(RUN)/eval_loc_gt --out $(RUN)/results.md
+	$(EVAL) +experiment=loc_astar_gt hydra.run.dir=$(RUN)/eval_loc_astar_gt
+	$(EVAL) +experiment=loc_astar_gt evaluation.loc_astar.bump_radius=0.3 hydra.run.dir=$(RUN)/eval_loc_astar_gt_bump
+	$(EVAL) +experiment=route_gt hydra.run.dir=$(RUN)/eval_route_gt
+	$(EVAL) +experiment=route_gt evaluation.bump_radius=0 hydra.run.dir=$(RUN)/eval_route_gt_nobump
+	$(EVAL) +experiment=loc_gt ckpt_path=$(RUN)/train_loc_gt/checkpoints/last.ckpt hydra.run.dir=$(RUN)/eval_loc_gt
+	$(EVAL) +experiment=loc_gt ckpt_path=$(RUN)/train_loc_gt/checkpoints/last.ckpt evaluation.bump_radius=0 \
+		hydra.run.dir=$(RUN)/eval_loc_gt_nobump
+	$(PY) -m flona.report $(RUN)/eval_loc_astar_gt $(RUN)/eval_loc_astar_gt_bump $(RUN)/eval_route_gt_nobump \
+		$(RUN)/eval_route_gt $(RUN)/eval_loc_gt_nobump $(RUN)/eval_loc_gt --out $(RUN)/results.md
 	$(PY) -m flona.report compare $(RUN)/eval_loc_gt $(RUN)/eval_route_gt --out $(RUN)/loc_gt_vs_route.md
+	$(PY) -m flona.report compare $(RUN)/eval_loc_gt_nobump $(RUN)/eval_route_gt_nobump \
+		--out $(RUN)/loc_gt_vs_route_nobump.md
 
 # Every table of the paper: make study (study=quick, 144 minutes here), make study STUDY=smoke
 STUDY ?= quick

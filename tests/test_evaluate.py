@@ -151,6 +151,28 @@ def test_rollout_callback_repeats_its_episodes_exactly(micro_world, tmp_path):
     assert scenes == {s.name for s in ds.scenes("val")}  # never the test scenes
 
 
+def test_route_follower_with_a_network_obstacle_sensor(micro_world, tmp_path):
+    """evaluation.obstacles.sensor=network: a column-depth network trained on traversability depths drives the
+    route memory's sightings; one trained on floor-plan depths (a localizer) is refused, naming the key."""
+    torch.manual_seed(0)
+    sensor = F3LocLocalizer(num_columns=8, fov=45.0, **TINY_NET)
+    paths = {}
+    for depth_map in ("traversability", "floor_plan"):
+        paths[depth_map] = tmp_path / f"{depth_map}.ckpt"
+        torch.save({"state_dict": sensor.state_dict(), "hyper_parameters": dict(sensor.hparams),
+                    "datamodule_hyper_parameters": {"image_size": 32, "depth_map": depth_map}}, paths[depth_map])
+    args = ["+experiment=route_gt", "evaluation.max_episodes=2", "evaluation.obstacles.sensor=network",
+            "evaluation.look_first_view=45", "logger=none"]
+    metrics = evaluate(eval_cfg(tmp_path / "run", micro_world, *args,
+                                f"evaluation.obstacles.checkpoint={paths['traversability']}"))
+    assert metrics["episodes"] == 2
+    record = json.loads((tmp_path / "run" / "evaluation.json").read_text())
+    assert record["obstacles"]["sensor"] == "network" and record["look_first_view"] == 45
+    with pytest.raises(ValueError, match="evaluation.obstacles.checkpoint=.*floor-plan depths"):
+        evaluate(eval_cfg(tmp_path / "bad", micro_world, *args,
+                          f"evaluation.obstacles.checkpoint={paths['floor_plan']}"))
+
+
 def test_missing_checkpoint_is_named(micro_world, tmp_path):
     with pytest.raises(ValueError, match="ckpt_path"):
         evaluate(eval_cfg(tmp_path, micro_world, "+experiment=loc_gt"))
