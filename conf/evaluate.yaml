@@ -37,6 +37,8 @@ evaluation:
     checkpoint: null      # sensor=network: <obstacle_depth run>/checkpoints/last.ckpt
     columns: 40           # sensor=oracle: image columns with a distance each (a network: its own)
     fov: null             # sensor=oracle: degrees; null: the camera's (sightings count within model.inputs.seen_range)
+    radius: null          # metres: route cells this close to a sighting cost more; null: model.inputs.seen_radius
+    #                       (a policy's from its checkpoint: the rule it trained with when data seen_every > 0)
   num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default: on the
   #                         same 240 pairs 2 gave the SR of 8, 91.7 % [87.5, 94.5], with GT pose and 88.3 [83.7, 91.8]
   #                         vs 86.2 [81.3, 90.0] % at 0.3 m of pose noise, in 0.68 of the time; evaluation_time.py)

@@ -340,6 +340,11 @@ def test_sightings_send_the_route_around_furniture_before_the_robot_reaches_it(t
     (grid,) = memory.route_grids([_observation(plan, frame, start, 0.0, goal, new_episode=True)])
     around = inputs.route("A_0", plan, frame, start, 0.0, goal, grid) * 2.0
     assert np.abs(around[:6, 1]).max() > 0.3  # round the box, seen 1.2 m ahead, before any bump
+    point = np.array([[-1.6, -1.0]])  # a sighting marks cells seen_radius (0.25 m) round it, or the radius given
+    default, wide = (inputs.sighting_penalty("A_0", plan, frame, point, r) for r in (None, 0.5))
+    assert 0 < (default > 0).sum() < (wide > 0).sum() and (wide >= default).all()
+    with pytest.raises(ValueError, match="evaluation.obstacles.radius"):
+        RouteMemory(inputs, sensor=sensor, sighting_radius=-0.1)
     # looking at the far wall only (the box behind): nothing new, the scene's own grid
     fresh = RouteMemory(inputs, sensor=sensor)
     (grid,) = fresh.route_grids([_observation(plan, frame, np.array([-1.0, -1.0]), 0.0, goal, new_episode=True)])

@@ -145,10 +145,13 @@ class PolicyInputs:
         distances = self._caster(scene, "obstacles", obstacles, frame).cast(poses[:, :2], poses[:, 2:3] + angles[None])
         return self.sightings(scene, plan, frame, poses, angles, distances)
 
-    def sighting_penalty(self, scene: str, plan: np.ndarray, frame: MapFrame, points: np.ndarray) -> np.ndarray:
-        """(n,) extra cost of the scene's route-grid cells within ``seen_radius`` of sightings ((K, 2) metres)."""
+    def sighting_penalty(self, scene: str, plan: np.ndarray, frame: MapFrame, points: np.ndarray,
+                         radius: float | None = None) -> np.ndarray:
+        """(n,) extra cost of the scene's route-grid cells within ``radius`` metres (None: ``seen_radius``) of
+        sightings ((K, 2) metres)."""
         grid = self.route_grid(scene, plan, frame)
-        return np.where(grid.cells_near(points, self.cfg.seen_radius), self.cfg.seen_weight, 0.0)
+        radius = self.cfg.seen_radius if radius is None else radius
+        return np.where(grid.cells_near(points, radius), self.cfg.seen_weight, 0.0)
 
     def route(self, scene: str, plan: np.ndarray, frame: MapFrame, position: np.ndarray, yaw: float,
               goal: np.ndarray, grid: RouteGrid | None = None) -> np.ndarray:

@@ -134,14 +134,15 @@ class RouteAgent:
     context_size = 0
 
     def __init__(self, inputs: InputConfig, horizon: int = 32, spacing: float = 0.045, bump_radius: float = 0.0,
-                 bump_weight: float = 50.0, sensor: ObstacleSensor | None = None, look_first_view: float | None = None):
+                 bump_weight: float = 50.0, sensor: ObstacleSensor | None = None, look_first_view: float | None = None,
+                 sighting_radius: float | None = None):
         if not inputs.uses_route:
             raise ValueError("RouteAgent needs the route cue: model.inputs.condition=relative, route_points > 0")
         if horizon < 1 or spacing <= 0:
             raise ValueError(f"RouteAgent: horizon >= 1 and spacing > 0 required, got {horizon}, {spacing}")
         self.inputs = PolicyInputs(inputs, image_size=16)
         self.horizon, self.spacing = horizon, spacing
-        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor)
+        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, sighting_radius)
         self.uses_images = bool(getattr(sensor, "uses_images", False))
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
 
@@ -196,7 +197,8 @@ class FloDiffAgent:
     def __init__(self, policy, context_size: int = 3, image_size: int = 96, num_samples: int = 30,
                  device: torch.device | str | None = None, policy_batch_size: int = 16,
                  restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0,
-                 sensor: ObstacleSensor | None = None, look_first_view: float | None = None):
+                 sensor: ObstacleSensor | None = None, look_first_view: float | None = None,
+                 sighting_radius: float | None = None):
         if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
@@ -206,7 +208,7 @@ class FloDiffAgent:
         self.restart_after_turn = restart_after_turn
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
-        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor)
+        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, sighting_radius)
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
         self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames
         self._plan_tokens: dict[str, torch.Tensor] = {}  # scene -> (d_model,) floor-plan token

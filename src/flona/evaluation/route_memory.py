@@ -85,10 +85,12 @@ class RouteMemory:
     policy meets at rollout the route cue it was trained with."""
 
     def __init__(self, inputs: PolicyInputs, radius: float = 0.0, weight: float = 50.0,
-                 sensor: ObstacleSensor | None = None):
-        if radius < 0 or weight < 0:
-            raise ValueError(f"evaluation.bump_radius and evaluation.bump_weight must be >= 0, got {radius}, {weight}")
+                 sensor: ObstacleSensor | None = None, sighting_radius: float | None = None):
+        if radius < 0 or weight < 0 or (sighting_radius is not None and sighting_radius < 0):
+            raise ValueError("evaluation.bump_radius, evaluation.bump_weight and evaluation.obstacles.radius must be "
+                             f">= 0, got {radius}, {weight}, {sighting_radius}")
         self.inputs, self.radius, self.weight, self.sensor = inputs, float(radius), float(weight), sensor
+        self.sighting_radius = sighting_radius  # None: the inputs' seen_radius (what a policy trained with)
         self._bumps: dict[int, list[np.ndarray]] = {}
         self._marks: dict[int, np.ndarray] = {}  # episode -> (n,) penalty per route-grid cell
         self._grids: dict[int, RouteGrid] = {}
@@ -119,7 +121,8 @@ class RouteMemory:
             if sightings is not None:
                 points = self.inputs.sightings(obs.scene, obs.floor_plan, obs.map_frame, np.array([[*obs.position,
                                                obs.yaw]]), self.sensor.angles, sightings[i][None])
-                new = np.maximum(new, self.inputs.sighting_penalty(obs.scene, obs.floor_plan, obs.map_frame, points))
+                new = np.maximum(new, self.inputs.sighting_penalty(obs.scene, obs.floor_plan, obs.map_frame, points,
+                                                                          self.sighting_radius))
             if (new > marks).any():
                 np.maximum(marks, new, out=marks)
                 self._grids[obs.key] = base.with_penalty(marks)
