@@ -53,7 +53,7 @@ def test_every_job_of_every_preset_composes(preset, tmp_path):
     for logger in ("csv", "all"):
         plan = build_plan(compose("study", [f"study={preset}", f"study.logger={logger}"]), tmp_path)
         jobs = [j for stage in plan.stages.values() for j in stage]
-        assert len({j.key for j in jobs}) == len(jobs) == 25
+        assert len({j.key for j in jobs}) == len(jobs) == 26  # 2 worlds, 6 trainings, 18 evaluations
         for job in jobs:
             cfg = compose(job.entry, list(job.overrides))
             if logger == "all" and job.entry != "generate":

@@ -3,6 +3,7 @@
 Methods (the keys the tables read):
 - ``loc_astar_f3``, ``loc_astar_gt``, ``naive``, ``loc_f3``, ``loc_gt``: Table 1 and 2; ``route_gt``: the route
   follower (Loc-FloDiff's route prior driven as it is), beside them as the reference of what the network adds;
+  ``loc_astar_gt_bump``: Loc-A*(GT) with the same bump memory (what the memory alone gives a plain planner);
 - ``noise_<std>``: Loc-FloDiff(GT) with Gaussian pose noise (Table 3); ``noisetrained_<std>``: the same policy
   trained with ``study.train_pose_noise`` metres of pose noise (``data.pose_noise_std``), at 0 and each level;
 - ``loc_f3_high``: Loc-FloDiff with the localizer trained at the higher camera; ``localizer_base``,
@@ -83,6 +84,7 @@ def build_plan(cfg: DictConfig, jobs_dir: Path) -> Plan:
     methods = {
         "loc_astar_f3": evaluate("loc_astar_f3", "loc_astar_f3", f"pose.checkpoint={ckpt['base']}"),
         "loc_astar_gt": evaluate("loc_astar_gt", "loc_astar_gt"),
+        "loc_astar_gt_bump": evaluate("loc_astar_gt_bump", "loc_astar_gt", "evaluation.loc_astar.bump_radius=0.3"),
         "route_gt": evaluate("route_gt", "route_gt"),
         "naive": evaluate("naive", s.experiments.naive, f"ckpt_path={ckpt['naive']}"),
         "loc_f3": evaluate("loc_f3", "loc_f3", f"ckpt_path={ckpt['loc_gt']}", f"pose.checkpoint={ckpt['base']}"),

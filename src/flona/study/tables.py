@@ -18,8 +18,8 @@ from flona.evaluation.metrics import Estimate, wilson_interval
 
 NAMES = {"loc_astar_f3": "Loc-A*(F3)", "loc_astar_gt": "Loc-A*(GT)", "naive": "Naive-FloDiff",
          "loc_f3": "Loc-FloDiff(F3)", "loc_gt": "Loc-FloDiff(GT)", "loc_diff": "Loc-Diff(GT)",
-         "route_gt": "route follower (GT)"}
-TABLE1 = ("loc_astar_f3", "loc_astar_gt", "naive", "loc_f3", "route_gt", "loc_gt")
+         "route_gt": "route follower (GT)", "loc_astar_gt_bump": "Loc-A*(GT) + bump memory"}
+TABLE1 = ("loc_astar_f3", "loc_astar_gt", "loc_astar_gt_bump", "naive", "loc_f3", "route_gt", "loc_gt")
 # The paper's numbers (FACTS 1): SR, SPL (%) at tau_d = 0.3 m, tau_c = 50.
 PAPER_TABLE1 = {"loc_astar_f3": (0.6, 0.60), "loc_astar_gt": (29.4, 29.3), "naive": (15.6, 7.31),
                 "loc_f3": (20.6, 9.98), "loc_gt": (68.4, 53.4)}
