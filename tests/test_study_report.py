@@ -14,5 +14,5 @@ def test_stages_section_names_run_dirs_relative_to_the_study(tmp_path):
     assert str(tmp_path) not in text and "/outputs" not in text
     assert "run dirs in `jobs/` and each stage's log in `logs/` of the study's folder, `study/smoke/`" in text
     jobs = [line for line in text.splitlines() if line.startswith("- ")]
-    assert len(jobs) == 25 and all(line.startswith("- `jobs/") for line in jobs)
+    assert len(jobs) == 26 and all(line.startswith("- `jobs/") for line in jobs)
     assert "- `jobs/world_base-" in text and "| training | 6 | 0 | 6 | 0.0 | 15.0 |" in text
