@@ -15,7 +15,7 @@ import torch
 from scipy import ndimage
 
 from flona.data.inputs import InputConfig, PolicyInputs
-from flona.evaluation.route_memory import ObstacleSensor, RouteMemory
+from flona.evaluation.route_memory import ObstacleSensor, RouteMemory, bump_position
 from flona.evaluation.rollout import Observation
 from flona.networks.modes import evaluation_mode
 from flona.planning.grid import GridRegions, PlanningGrid, free_space
@@ -73,10 +73,10 @@ class LocAStarAgent:
             self.forget(obs.key)
         if obs.scene not in self._regions:
             self._regions[obs.scene] = _floor_plan_regions(obs.floor_plan, obs.map_frame, self.radius, self.cell)
-        if self.bump_radius > 0 and obs.turned and obs.bump_bearing is not None:
-            bearing = obs.yaw + obs.bump_bearing
+        bump = bump_position(obs, self.radius) if self.bump_radius > 0 else None
+        if bump is not None:
             bumps = self._bumped.get(obs.key, ([], None))[0]
-            bumps.append(obs.position + self.radius * np.array([np.cos(bearing), np.sin(bearing)]))
+            bumps.append(bump)
             frame = obs.map_frame
             fine = self._regions[obs.scene].grid.fine.astype(np.uint8)
             for bump in bumps:

@@ -79,6 +79,15 @@ class NetworkObstacles:
         return depth / np.cos(self.angles)[None]
 
 
+def bump_position(obs: Observation, ahead: float) -> np.ndarray | None:
+    """(2,) world metres of the bump ``obs`` reports, ``ahead`` metres from the robot along the blocked step's
+    bearing; None when it reports none (no recovery turn, or no bearing)."""
+    if not obs.turned or obs.bump_bearing is None:
+        return None
+    bearing = obs.yaw + obs.bump_bearing
+    return obs.position + ahead * np.array([np.cos(bearing), np.sin(bearing)])
+
+
 class RouteMemory:
     """Bumps and sightings per episode (see the module doc) and, per episode, the route grid avoiding them.
     Sightings are placed and weighed as the policy's inputs say (``InputConfig.seen_*``, ``route_map``), so a
@@ -113,9 +122,8 @@ class RouteMemory:
             base = self.inputs.route_grid(obs.scene, obs.floor_plan, obs.map_frame)
             marks = self._marks.setdefault(obs.key, np.zeros(len(base.cells)))
             new = np.zeros_like(marks)
-            if self.radius > 0 and obs.turned and obs.bump_bearing is not None:
-                bearing = obs.yaw + obs.bump_bearing
-                bump = obs.position + c.route_radius * np.array([np.cos(bearing), np.sin(bearing)])
+            bump = bump_position(obs, c.route_radius) if self.radius > 0 else None
+            if bump is not None:
                 self._bumps.setdefault(obs.key, []).append(bump)
                 new = np.where(base.cells_near(bump[None], self.radius), self.weight, new)
             if sightings is not None:
