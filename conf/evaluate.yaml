@@ -39,6 +39,8 @@ evaluation:
     fov: null             # sensor=oracle: degrees; null: the camera's (sightings count within model.inputs.seen_range)
     radius: null          # metres: route cells this close to a sighting cost more; null: model.inputs.seen_radius
     #                       (a policy's from its checkpoint: the rule it trained with when data seen_every > 0)
+    frames_between: 0     # the sensor also reads this many frames of the waypoints passed since the last plan
+    min_views: 1          # a route cell costs more once the sightings of this many frames covered it
   num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default: on the
   #                         same 240 pairs 2 gave the SR of 8, 91.7 % [87.5, 94.5], with GT pose and 88.3 [83.7, 91.8]
   #                         vs 86.2 [81.3, 90.0] % at 0.3 m of pose noise, in 0.68 of the time; evaluation_time.py)
@@ -65,6 +67,8 @@ localization:            # +experiment=f3loc: the localizer's offline evaluation
   sequence_length: 100    # histogram-filter steps per sequence
   num_sequences: 32
   sequence_stride: 2      # frames between filter steps
+  fuse_frames: 6          # fused recall: each test frame matched with up to 5 earlier frames of its trajectory
+  fuse_spacing: 12        #   this many frames apart (0.54 m), at their odometry (1 frame: off); chosen on val
   temperature: null       # likelihood exp(-L1 / temperature); null: the checkpoint's (F3Loc: 40)
   batch_size: 32
   device: null            # null: evaluation.device

@@ -352,6 +352,33 @@ def test_sightings_send_the_route_around_furniture_before_the_robot_reaches_it(t
                                              ).min() < 3.0  # the wall at x = 0 is seen, and left out
 
 
+def test_sightings_from_frames_between_plans_and_confirmed_by_several_views(two_rooms):
+    """The box of the test above: a frame passed on the way (Observation.between) is read at its own pose, and
+    with min_views=2 one view is not enough, two views are."""
+    from flona.evaluation.route_memory import OracleObstacles, RouteMemory
+
+    plan, frame = two_rooms
+    trav = plan.copy()
+    box = frame.world_to_index(np.array([[-1.6, -1.3], [-1.3, -0.7]]))
+    trav[box[0][0]:box[0][1], box[1][0]:box[1][1]] = 0
+    inputs = PolicyInputs(RELATIVE, image_size=32)
+    sensor = OracleObstacles({"A_0": (trav, frame)}, fov=45.0, columns=40, max_range=3.0)
+    start, goal = np.array([-2.8, -1.0]), np.array([-0.4, -1.0])
+    away = _observation(plan, frame, start, np.pi, goal, new_episode=True)  # facing away: the box is not in view
+    looked = _observation(plan, frame, start, np.pi, goal, new_episode=True, between=[((*start, 0.0), None)])
+    assert RouteMemory(inputs, sensor=sensor).route_grids([away]) == [None]
+    assert RouteMemory(inputs, sensor=sensor).route_grids([looked]) == [None]  # frames_between=0: not read
+    (grid,) = RouteMemory(inputs, sensor=sensor, frames_between=1).route_grids([looked])
+    assert np.abs(inputs.route("A_0", plan, frame, start, 0.0, goal, grid)[:6, 1] * 2.0).max() > 0.3
+    once = _observation(plan, frame, start, 0.0, goal, new_episode=True)
+    confirmed = RouteMemory(inputs, sensor=sensor, min_views=2)
+    assert confirmed.route_grids([once]) == [None]  # one view of the box
+    (grid,) = confirmed.route_grids([_observation(plan, frame, start + [0.3, 0.0], 0.0, goal)])
+    assert grid is not None  # seen again from 0.3 m on: marked
+    with pytest.raises(ValueError, match="min_views"):
+        RouteMemory(inputs, sensor=sensor, min_views=0)
+
+
 def test_perfect_sightings_from_past_poses_and_the_seen_route_map(two_rooms):
     """Training's sightings (rays on the traversability map from past poses): the box is seen, the plan's own
     walls left out; planned on what was seen alone (route_map=seen) the walls count too."""

@@ -9,7 +9,7 @@ from flona.localization import (ColumnDepthNet, DepthBins, F3LocLocalizer, Histo
                                 floorplan_depths, load_or_build_table, pose_errors, recall, relative_motion,
                                 sequential_success)
 from flona.localization.checkpoint import load_localizer
-from flona.localization.filter import TEMPERATURE_CANDIDATES, calibrated_temperature
+from flona.localization.filter import TEMPERATURE_CANDIDATES, calibrated_temperature, moved_to_current
 from flona.map_frame import MapFrame
 
 
@@ -160,6 +160,47 @@ def test_histogram_filter_converges_with_perfect_depths():
     assert errors[-1][0][0] < 0.2 and errors[-1][1][0] < 10
     belief = np.exp(filt.log_belief)
     assert np.isclose(belief.sum(), 1.0) and np.isneginf(filt.log_belief[~table.valid]).all()
+
+
+def test_moved_to_current_reads_each_volume_at_the_pose_the_frame_was_taken_from():
+    fp, frame = asymmetric_room()
+    table = build_table(fp, frame)
+    volume = np.arange(np.prod(table.shape), dtype=np.float32).reshape(table.shape)
+    relative = (-0.62, 0.31, 2 * table.orientation_step)  # 0.62 m behind, 0.31 m left, turned 20 degrees
+    moved = moved_to_current(table, volume, relative)
+    for r, c, o in ((30, 35, 0), (20, 50, 9), (40, 22, 31)):
+        theta = o * table.orientation_step
+        here = table.cell_xy(r, c)
+        there = here + [np.cos(theta) * relative[0] - np.sin(theta) * relative[1],
+                        np.sin(theta) * relative[0] + np.cos(theta) * relative[1]]
+        rr, cc = table.nearest_cell(there)
+        assert moved[r, c, o] == volume[rr, cc, (o + 2) % 36]
+    assert np.isinf(moved_to_current(table, volume, (100.0, 0.0, 0.0))).all()  # every source off the grid
+
+
+def test_fused_frames_are_matched_at_the_current_pose():
+    fp, frame = asymmetric_room()
+    table = build_table(fp, frame)
+    caster = RayCaster(fp, frame, max_range=20.0)
+    matcher = TableMatcher(table, 45.0, num_columns=40)
+    current = np.array([1.0, 2.0, np.radians(-120)])
+    poses = [current]
+    for back in (0.5, 1.0):  # frames taken earlier on the way, behind the robot, on the table's grid
+        poses.append(np.array([*table.cell_xy(*table.nearest_cell(current[:2] - back * np.array(
+            [np.cos(current[2]), np.sin(current[2])]))), current[2] + np.radians(10)]))
+    depths = floorplan_depths(caster, np.stack(poses), 40, 45.0)
+    relative = np.stack([relative_motion(current, p) for p in poses])
+    fused = matcher.fused_l1(depths, relative)
+    r, c = table.nearest_cell(current[:2])
+    o = round(current[2] / table.orientation_step) % 36
+    # the fused L1 at the true pose is each frame's L1 at its own true pose
+    own = [matcher.ray_l1(d)[(*table.nearest_cell(p[:2]), round(p[2] / table.orientation_step) % 36)]
+           for d, p in zip(depths, poses)]
+    assert np.isclose(fused[r, c, o], sum(own), atol=1e-4)
+    dist, dyaw = pose_errors(matcher.localize_fused(depths, relative)[None], current[None])
+    assert dist[0] < 0.15 and dyaw[0] < 6
+    with pytest.raises(ValueError, match="relative poses"):
+        matcher.fused_l1(depths, relative[:2])
 
 
 def _exact_depth_calibration(table, caster, fov, rng, noise=0.0, n=48):

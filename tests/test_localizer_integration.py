@@ -173,7 +173,7 @@ def test_rollout_with_the_localizer_pose_in_lockstep(perfect, plain_world):
     errors = []
 
     class Oracle(LocalizerPose):  # tells the stub network the pose of the frame it is about to see
-        def estimate(self, x, y, yaw, image):
+        def estimate(self, x, y, yaw, image, between=()):
             assert image.shape == (meta["camera"]["resolution"],) * 2 + (3,) and image.dtype == np.uint8
             stub.pose = np.array([x, y, yaw])
             est = super().estimate(x, y, yaw, image)

@@ -69,6 +69,44 @@ def test_loc_astar_gt_reaches_the_goal_without_furniture(empty_scene):
             assert np.allclose(r.states[0, :2], r.spec.start[:2])
 
 
+class RecordingPose(GroundTruthPose):
+    """The true pose; records what the rollout hands it between estimates."""
+
+    uses_images, frames_between = True, 3
+
+    def __init__(self):
+        self.calls = []
+
+    def estimate(self, true_x, true_y, true_yaw, image=None, between=()):
+        self.calls.append(((true_x, true_y, true_yaw), image, list(between)))
+        return super().estimate(true_x, true_y, true_yaw, image)
+
+
+def test_a_pose_source_gets_frames_of_the_waypoints_passed_since_its_last_estimate(empty_scene):
+    scenes, episodes = empty_scene
+    source = RecordingPose()
+    run_episodes(LocAStarAgent(), source, episodes[:1], scenes, RolloutProtocol(), CAMERA, batch_size=1)
+    (first, _, none), (second, image, between) = source.calls[:2]
+    assert none == [] and len(between) == 3  # 16 waypoints passed: every 4th but the current one
+    poses = [pose for pose, _ in between]
+    with SimWorld(CAMERA) as world:
+        world.load_scene(scenes["E_0"].scene)
+        assert np.array_equal(between[1][1], world.render(*poses[1])) and np.array_equal(image, world.render(*second))
+    steps = np.diff(np.array([first, *poses, second])[:, :2], axis=0)
+    assert np.allclose(np.hypot(*steps[1:].T), np.hypot(*steps[1:].T).mean(), atol=0.01)  # evenly spread, in order
+    assert (steps[:, 0] * (np.array(second[:2]) - first[:2])[0] + steps[:, 1] * (np.array(second[:2]) - first[:2])[1]
+            > 0).all()
+
+
+def test_frames_between_are_placed_by_odometry_from_the_estimate():
+    from flona.evaluation.rollout import in_estimate_frame
+
+    true, past = (1.0, 2.0, 0.0), (0.5, 2.0, 0.1)  # 0.5 m behind, turned by 0.1 rad
+    assert np.allclose(in_estimate_frame(true, true, past), past)
+    # an estimate 1 m off and turned a quarter: the past pose is 0.5 m behind the estimate's heading
+    assert np.allclose(in_estimate_frame((0.0, 0.0, np.pi / 2), true, past), (0.0, -0.5, np.pi / 2 + 0.1))
+
+
 def wall_at(x_wall: float):
     return lambda x, y: x >= x_wall
 

@@ -9,6 +9,8 @@ odometry_noise: [0.0, 0.0]  # metres (on dx and dy), radians: Gaussian noise on 
 image_size: null            # network input side; null = the checkpoint's training image size
 fov: null                   # degrees; null = the scene's camera fov (scene.json), else the checkpoint's
 temperature: null           # likelihood exp(-L1 / temperature), L1 in metres; null = the checkpoint's (F3Loc: 40)
+frames_between: 0           # filter mode: the filter also steps through this many frames of the waypoints passed
+#                             since the last estimate (rendered for it), each at its odometry (0: the current frame only)
 root: ${data.root}          # the dataset whose floor plans the episodes' scenes use
 table_cache_dir: ${paths.data_dir}/ray_tables   # ray tables per scene (file names carry a map hash)
 device: cpu

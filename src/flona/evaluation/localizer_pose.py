@@ -6,7 +6,9 @@ Per estimate the network predicts the current frame's column depths; ``mode="sin
 alone against the scene's ray table, ``mode="filter"`` runs a histogram filter over the episode: reset
 at each episode (uniform, or a Gaussian around the start pose with ``init="start"``), moved between two
 estimates by the odometry = the relative motion of the two TRUE poses (plus optional Gaussian noise),
-then updated by the frame. Estimates lie on the table's grid (0.1 m, 10 degrees by default).
+then updated by the frame. With ``frames_between`` > 0 the filter also steps through that many frames of
+the waypoints passed since the last estimate (the rollout renders them for it), each at its odometry: more
+views per plan, as a robot whose camera keeps running between plans has. Estimates lie on the table's grid (0.1 m, 10 degrees by default).
 
 Scenes: the floor plan, map frame and camera fov of ``episode.scene`` come from the dataset at ``root``
 (the one the episodes are drawn from), or from ``scenes`` {name: (floor_plan, frame)} (objects with
@@ -51,7 +53,9 @@ class LocalizerPose:
     (``seed``, episode); ``image_size``: network input side (None: the checkpoint's training size);
     ``fov`` degrees (None: the scene's camera fov, else the checkpoint's); ``temperature``: lambda of the
     likelihood exp(-L1 / lambda), metres (None: the checkpoint's; it only matters to the filter);
-    ``table_cache_dir``: where ray tables are cached (None: built in memory); ``device``: where the network runs.
+    ``frames_between``: frames of the passed waypoints the filter also steps through before each estimate
+    (filter mode); ``table_cache_dir``: where ray tables are cached (None: built in memory); ``device``: where
+    the network runs.
     """
 
     uses_images = True
@@ -60,7 +64,7 @@ class LocalizerPose:
                  init: str = "uniform", init_std: Sequence[float] = (0.5, 0.5),
                  motion_std: Sequence[float] = (0.1, 0.1), odometry_noise: Sequence[float] = (0.0, 0.0),
                  image_size: int | None = None, fov: float | None = None, temperature: float | None = None,
-                 table_cache_dir: str | Path | None = None, device: str = "cpu", root: str | Path | None = None,
+                 frames_between: int = 0, table_cache_dir: str | Path | None = None, device: str = "cpu", root: str | Path | None = None,
                  scenes: Mapping[str, Any] | None = None, seed: int = 0):
         if mode not in MODES:
             raise ValueError(f"pose.mode must be one of {MODES}, got {mode!r}")
@@ -71,7 +75,11 @@ class LocalizerPose:
                              "(the dataset root, default ${data.root}) or pass scenes={name: (floor_plan, frame)}")
         if fov is not None and not 0 < float(fov) < 180:
             raise ValueError(f"pose.fov must lie in (0, 180) degrees, got {fov}")
+        if int(frames_between) < 0 or (int(frames_between) > 0 and mode != "filter"):
+            raise ValueError(f"pose.frames_between must be >= 0, and 0 unless pose.mode=filter; got "
+                             f"{frames_between} with mode {mode!r}")
         self.mode, self.init, self.seed = mode, init, int(seed)
+        self.frames_between = int(frames_between)
         self.init_std = _pair(init_std, "init_std", positive=True)
         self.motion_std = _pair(motion_std, "motion_std", positive=True)
         self.odometry_noise = _pair(odometry_noise, "odometry_noise", positive=False)
@@ -146,25 +154,30 @@ class LocalizerPose:
             odometry = odometry + self._rng.normal(0.0, [sigma_xy, sigma_xy, sigma_theta])
         return odometry
 
-    def estimate(self, true_x: float, true_y: float, true_yaw: float,
-                 image: np.ndarray | None) -> tuple[float, float, float]:
-        """(x, y) metres and yaw radians from ``image`` (R, R, 3) uint8, the frame at the true pose; the
-        true pose serves the odometry only."""
+    def estimate(self, true_x: float, true_y: float, true_yaw: float, image: np.ndarray | None,
+                 between=()) -> tuple[float, float, float]:
+        """(x, y) metres and yaw radians from ``image`` (R, R, 3) uint8, the frame at the true pose (and, in
+        filter mode, the (true pose, frame) pairs ``between``, oldest first); true poses serve the odometry only."""
         if self._matcher is None:
             raise RuntimeError("LocalizerPose.estimate before reset(episode)")
         if image is None:
             raise ValueError("the localizer pose source needs the current frame (got image=None)")
-        image = np.asarray(image)
-        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-            raise ValueError(f"expected an (R, R, 3) uint8 frame, got {image.dtype} {image.shape}")
-        batch = torch.from_numpy(prepare_image(image, self.image_size, square="crop"))[None]
-        depths = self.localizer.model.predict_depths_eval(batch)[0].float().cpu().numpy()
-        true = np.array([true_x, true_y, true_yaw], dtype=np.float64)
+        views = [*between, ((true_x, true_y, true_yaw), image)]
+        for _, frame in views:
+            frame = np.asarray(frame)
+            if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+                raise ValueError(f"expected (R, R, 3) uint8 frames, got {frame.dtype} {frame.shape}")
+        batch = torch.from_numpy(np.stack([prepare_image(np.asarray(f), self.image_size, square="crop")
+                                           for _, f in views]))
+        depths = self.localizer.model.predict_depths_eval(batch).float().cpu().numpy()
         if self.mode == "single":
-            pose = self._matcher.localize(depths)
-        else:
+            pose = self._matcher.localize(depths[-1])
+            self._previous = np.array([true_x, true_y, true_yaw], dtype=np.float64)
+            return float(pose[0]), float(pose[1]), float(pose[2])
+        for (true, _), d in zip(views, depths):
+            true = np.asarray(true, dtype=np.float64)
             odometry = None if self._previous is None else self._odometry(self._previous, true)
-            pose = self._filter.step(depths, odometry)
-        self._previous = true
+            pose = self._filter.step(d, odometry)
+            self._previous = true
         return float(pose[0]), float(pose[1]), float(pose[2])
 

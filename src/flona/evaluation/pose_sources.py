@@ -1,7 +1,8 @@
 """Where an agent's pose comes from during a rollout: the truth, the truth plus noise, or the localizer.
 
 A pose source serves one episode at a time: ``reset(episode)`` at its start, then ``estimate`` before
-each plan with the true pose and the current frame. The rollout runs several episodes at once and
+each plan with the true pose and the current frame (and, for a source with ``frames_between`` > 0, that
+many (true pose, frame) pairs from the waypoints passed since its last estimate). The rollout runs several episodes at once and
 asks ``fork()`` for one independent instance per running episode.
 
 ``make_pose_source(cfg)`` builds one from a config node ``{name: <kind>, <builder keyword arguments>...}``
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -30,9 +31,10 @@ class PoseSource(Protocol):
     def reset(self, episode: EpisodeSpec) -> None:
         """Forget the previous episode; ``episode`` starts now."""
 
-    def estimate(self, true_x: float, true_y: float, true_yaw: float,
-                 image: np.ndarray | None) -> tuple[float, float, float]:
-        """(x, y) metres and yaw radians the agent believes in; ``image`` is the (R, R, 3) uint8 frame."""
+    def estimate(self, true_x: float, true_y: float, true_yaw: float, image: np.ndarray | None,
+                 between: Sequence[tuple[tuple[float, float, float], np.ndarray]] = ()) -> tuple[float, float, float]:
+        """(x, y) metres and yaw radians the agent believes in; ``image`` is the (R, R, 3) uint8 frame;
+        ``between``: (true pose, frame) pairs since the last estimate, oldest first (only if ``frames_between``)."""
 
 
 class GroundTruthPose:
@@ -46,7 +48,7 @@ class GroundTruthPose:
     def reset(self, episode: EpisodeSpec) -> None:
         pass
 
-    def estimate(self, true_x, true_y, true_yaw, image=None) -> tuple[float, float, float]:
+    def estimate(self, true_x, true_y, true_yaw, image=None, between=()) -> tuple[float, float, float]:
         return float(true_x), float(true_y), float(true_yaw)
 
 
@@ -69,7 +71,7 @@ class NoisyPose:
     def reset(self, episode: EpisodeSpec) -> None:
         self.rng = np.random.default_rng(episode_seed(self.seed, episode, "pose"))
 
-    def estimate(self, true_x, true_y, true_yaw, image=None) -> tuple[float, float, float]:
+    def estimate(self, true_x, true_y, true_yaw, image=None, between=()) -> tuple[float, float, float]:
         if self.rng is None:
             raise RuntimeError("NoisyPose.estimate before reset(episode)")
         dx, dy = self.rng.normal(0.0, self.noise_std, 2) if self.noise_std > 0 else (0.0, 0.0)

@@ -16,10 +16,11 @@ bits of batched float arithmetic in the policy, which differ between batch sizes
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import traceback
 from collections import OrderedDict, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
@@ -84,6 +85,19 @@ class Observation:
     turned: bool = False  # the last plan ended in a recovery turn (the recent frames look the old way)
     bump_bearing: float | None = None  # then: where the blocked step went, radians from the heading now
     #                                    (what a bumper and the turn's odometry tell a robot)
+    between: list = field(default_factory=list)  # ((x, y, yaw), frame) at waypoints passed since the last
+    #   observation, oldest first, in the estimate's frame (the odometry from there to here, applied to the
+    #   estimate); as many as ``agent.frames_between`` asks for
+
+
+def in_estimate_frame(estimate, true, other) -> tuple[float, float, float]:
+    """The pose ``other`` (x, y, yaw: true, world) seen from the estimate: the true motion from ``true`` to it
+    (odometry), applied to ``estimate``."""
+    (ex, ey, eyaw), (tx, ty, tyaw), (ox, oy, oyaw) = estimate, true, other
+    turn = eyaw - tyaw
+    c, s = math.cos(turn), math.sin(turn)
+    dx, dy = ox - tx, oy - ty
+    return ex + c * dx - s * dy, ey + s * dx + c * dy, oyaw + turn
 
 
 class SimBackend:
@@ -122,30 +136,36 @@ class SimBackend:
             return self.traversable[name]
         return lambda x, y: self._world(name)[1].collides(x, y)
 
-    def _view(self, slot: int, render: bool, context: int) -> dict:
+    def _view(self, slot: int, render: bool, context: int, between: int = 0) -> dict:
+        """What the agent and the pose source get: the current frame, the last ``context`` waypoints' frames
+        (the agent's) and ``between`` (true pose, frame) pairs spread evenly over the waypoints passed since
+        the last view (the pose source's), oldest first."""
         run = self.runs[slot]
         if run.done:
             return {"slot": slot, "result": self.runs.pop(slot).result()}
-        image, recent = None, []
+        image, recent, seen = None, [], []
         if render:
             world = self._world(run.spec.scene)[0]
             image = world.render(*run.pose)
             recent = [world.render(*pose) for pose in run.passed[-context:]] if context else []
+            n = len(run.passed) + 1  # the waypoints passed and the current pose, evenly split
+            picks = sorted({n * (j + 1) // (between + 1) - 1 for j in range(between)} - {-1})
+            seen = [(run.passed[i], world.render(*run.passed[i])) for i in picks]
         return {"slot": slot, "result": None, "pose": run.pose, "plans": run.plans, "image": image,
-                "recent": recent, "turned": run.turned, "bump_bearing": run.bump_bearing}
+                "recent": recent, "between": seen, "turned": run.turned, "bump_bearing": run.bump_bearing}
 
-    def start(self, slot: int, spec: EpisodeSpec, render: bool, context: int) -> dict:
+    def start(self, slot: int, spec: EpisodeSpec, render: bool, context: int, between: int = 0) -> dict:
         rng = np.random.default_rng(episode_seed(self.seed, spec, "turns"))
         self.runs[slot] = EpisodeRun(spec, self.protocol, self._checker(spec.scene), rng)
-        return self._view(slot, render, context)
+        return self._view(slot, render, context, between)
 
     def step(self, slot: int, plan: np.ndarray, estimate: tuple[float, float, float], render: bool,
-             context: int) -> dict:
+             context: int, between: int = 0) -> dict:
         run = self.runs[slot]
         run.execute(plan, estimate)
         if not run.done and run.passed and run.passed[-1] == run.pose:
             run.passed.pop()  # the last waypoint is where the agent stands: that is the current frame
-        return self._view(slot, render, context)
+        return self._view(slot, render, context, between)
 
     def close(self) -> None:
         for world, _ in self.worlds.values():
@@ -259,6 +279,8 @@ def run_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scenes: Ma
         raise ValueError(f"episodes name scenes that were not given: {missing}")
     render = bool(agent.uses_images or pose_source.uses_images)
     context = int(agent.context_size) if agent.uses_images else 0
+    between = max(int(getattr(agent, "frames_between", 0)) if agent.uses_images else 0,
+                  int(getattr(pose_source, "frames_between", 0)) if pose_source.uses_images else 0)
     pending = deque(range(len(episodes)))
     results: list[EpisodeResult | None] = [None] * len(episodes)
     slots: dict[int, int] = {}  # slot -> episode index
@@ -293,7 +315,7 @@ def run_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scenes: Ma
                     index = pending.popleft()
                     slots[slot] = index
                     sources[slot].reset(episodes[index])
-                    starts.append((slot, "start", (episodes[index], render, context)))
+                    starts.append((slot, "start", (episodes[index], render, context, between)))
             new = {slot for slot, _, _ in starts}
             absorb(pool.call(starts, scenes))
             if not views:
@@ -302,18 +324,20 @@ def run_episodes(agent, pose_source, episodes: Sequence[EpisodeSpec], scenes: Ma
             observations, estimates = [], []
             for slot in order:
                 view, spec = views[slot], episodes[slots[slot]]
-                est = sources[slot].estimate(*view["pose"], view["image"])
+                est = sources[slot].estimate(*view["pose"], view["image"], between=view["between"])
                 estimates.append(est)
                 assets = scenes[spec.scene]
                 observations.append(Observation(slots[slot], slot in new, spec.scene, assets.floor_plan,
                                                 assets.frame, view["image"], view["recent"],
                                                 np.array(est[:2]), float(est[2]), np.array(spec.goal),
                                                 plan_seed(seed, spec, view["plans"]), view["turned"],
-                                                view["bump_bearing"]))
+                                                view["bump_bearing"],
+                                                [(in_estimate_frame(est, view["pose"], pose), frame)
+                                                 for pose, frame in view["between"]]))
             plans = agent.plan(observations)
             if len(plans) != len(observations):
                 raise ValueError(f"the agent returned {len(plans)} plans for {len(observations)} observations")
-            steps = [(slot, "step", (np.asarray(plan, dtype=np.float64), est, render, context))
+            steps = [(slot, "step", (np.asarray(plan, dtype=np.float64), est, render, context, between))
                      for slot, plan, est in zip(order, plans, estimates)]
             views.clear()
             absorb(pool.call(steps, scenes))

@@ -10,7 +10,10 @@ only. ``RouteMemory`` remembers, per episode, two kinds of evidence of what else
   (``ObstacleSensor``: the oracle on the traversability map, or a network), placed in the world from the pose
   estimate and weighed as ``flona.data.inputs`` describes (``PolicyInputs.sightings`` and ``sighting_penalty``:
   the rule the training samples' route cues follow). The camera looks ahead, so furniture is avoided before the robot
-  reaches it.
+  reaches it. The sensor reads the current frame and ``frames_between`` frames of the waypoints passed since
+  the last plan (``Observation.between``, placed by odometry); a cell costs more once the sightings of
+  ``min_views`` frames have covered it (1: at once; more: a sighting must be confirmed from other views,
+  which a network's one-off errors on walls rarely are).
 
 Costs, not walls: where there is no other way the route still goes through (a wrong sighting cannot cut the
 goal off). The grid is rebuilt only when a new cell is marked.
@@ -18,6 +21,7 @@ goal off). The grid is rebuilt only when a new cell is marked.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -94,14 +98,21 @@ class RouteMemory:
     policy meets at rollout the route cue it was trained with."""
 
     def __init__(self, inputs: PolicyInputs, radius: float = 0.0, weight: float = 50.0,
-                 sensor: ObstacleSensor | None = None, sighting_radius: float | None = None):
+                 sensor: ObstacleSensor | None = None, sighting_radius: float | None = None, frames_between: int = 0,
+                 min_views: int = 1):
         if radius < 0 or weight < 0 or (sighting_radius is not None and sighting_radius < 0):
             raise ValueError("evaluation.bump_radius, evaluation.bump_weight and evaluation.obstacles.radius must be "
                              f">= 0, got {radius}, {weight}, {sighting_radius}")
+        if frames_between < 0 or min_views < 1:
+            raise ValueError("evaluation.obstacles.frames_between must be >= 0 and evaluation.obstacles.min_views "
+                             f">= 1, got {frames_between}, {min_views}")
         self.inputs, self.radius, self.weight, self.sensor = inputs, float(radius), float(weight), sensor
         self.sighting_radius = sighting_radius  # None: the inputs' seen_radius (what a policy trained with)
+        self.frames_between = int(frames_between) if sensor is not None else 0
+        self.min_views = int(min_views)
         self._bumps: dict[int, list[np.ndarray]] = {}
         self._marks: dict[int, np.ndarray] = {}  # episode -> (n,) penalty per route-grid cell
+        self._views: dict[int, np.ndarray] = {}  # episode -> (n,) frames whose sightings covered each cell
         self._grids: dict[int, RouteGrid] = {}
 
     @property
@@ -116,9 +127,10 @@ class RouteMemory:
         if not self.active:
             return [None] * len(observations)
         c = self.inputs.cfg
-        sightings = self.sensor.distances(observations) if self.sensor is not None else None
+        views = [self._views_of(obs) for obs in observations]
+        sightings = iter(self.sensor.distances([v for vs in views for v in vs])) if self.sensor is not None else None
         grids = []
-        for i, obs in enumerate(observations):
+        for obs, seen_by in zip(observations, views):
             base = self.inputs.route_grid(obs.scene, obs.floor_plan, obs.map_frame)
             marks = self._marks.setdefault(obs.key, np.zeros(len(base.cells)))
             new = np.zeros_like(marks)
@@ -127,20 +139,32 @@ class RouteMemory:
                 self._bumps.setdefault(obs.key, []).append(bump)
                 new = np.where(base.cells_near(bump[None], self.radius), self.weight, new)
             if sightings is not None:
-                points = self.inputs.sightings(obs.scene, obs.floor_plan, obs.map_frame, np.array([[*obs.position,
-                                               obs.yaw]]), self.sensor.angles, sightings[i][None])
-                new = np.maximum(new, self.inputs.sighting_penalty(obs.scene, obs.floor_plan, obs.map_frame, points,
-                                                                          self.sighting_radius))
+                counts = self._views.setdefault(obs.key, np.zeros(len(base.cells), np.int32))
+                for view in seen_by:
+                    points = self.inputs.sightings(obs.scene, obs.floor_plan, obs.map_frame,
+                                                   np.array([[*view.position, view.yaw]]), self.sensor.angles,
+                                                   next(sightings)[None])
+                    counts += self.inputs.sighting_penalty(obs.scene, obs.floor_plan, obs.map_frame, points,
+                                                           self.sighting_radius) > 0
+                new = np.maximum(new, np.where(counts >= self.min_views, c.seen_weight, 0.0))
             if (new > marks).any():
                 np.maximum(marks, new, out=marks)
                 self._grids[obs.key] = base.with_penalty(marks)
             grids.append(self._grids.get(obs.key))
         return grids
 
+    def _views_of(self, obs: Observation) -> list[Observation]:
+        """The frames the sensor reads for ``obs``: the last ``frames_between`` of ``obs.between``, then its own."""
+        if self.sensor is None:
+            return []
+        earlier = obs.between[-self.frames_between:] if self.frames_between else []
+        return [*(replace(obs, position=np.asarray(pose[:2], np.float64), yaw=float(pose[2]), image=frame)
+                  for pose, frame in earlier), obs]
+
     def bumps(self, key: int) -> list[np.ndarray]:
         """(2,) world metres of each bump of episode ``key`` so far."""
         return self._bumps.get(key, [])
 
     def forget(self, key: int) -> None:
-        for store in (self._bumps, self._marks, self._grids):
+        for store in (self._bumps, self._marks, self._views, self._grids):
             store.pop(key, None)

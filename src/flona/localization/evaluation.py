@@ -3,6 +3,9 @@
 - Single-frame recall at 0.1 / 0.5 / 1 m and at 1 m & 30 degrees: ``frames_per_scene`` seeded frames per
   scene, each localized alone on its scene's ray table; the same recall for a pose drawn uniformly over the
   floor (the table's valid cells inside the outer walls, any orientation): the chance level.
+- Fused recall: each of those frames matched together with up to ``fuse_frames`` - 1 earlier frames of its
+  trajectory, ``fuse_spacing`` frames apart, at their known relative poses (the robot's odometry; see
+  ``filter.TableMatcher.fused_l1``): what a robot that remembers its last few views gets from one match.
 - The error budget: the same matching and filter fed the exact floor-plan depths of each frame's true pose
   (the oracle), with the likelihood temperature calibrated for exact depths on the single frames. The
   oracle is what a perfect depth network would reach with this camera, table and filter;
@@ -64,6 +67,8 @@ class LocalizationEvalConfig:
     sequence_length: int = 100
     num_sequences: int = 32
     sequence_stride: int = 2
+    fuse_frames: int = 6
+    fuse_spacing: int = 12
     temperature: float | None = None
     batch_size: int = 32
     device: str | None = None  # None: ``evaluation.device`` of the config when it has one, else cpu
@@ -110,28 +115,40 @@ def _poses(reader: FloNaDataset, name: str, k: int) -> np.ndarray:
     return np.column_stack([traj[:, :2], trajectory_yaws(traj)])  # (T, 3)
 
 
-def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, rng) -> dict:
+def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse, rng) -> dict:
     """Predicted, oracle (exact depths), random-floor and true poses (N, 3) and the depth L1 of seeded frames
-    of every scene."""
-    pred, oracle, chance, truth, l1, nll = [], [], [], [], [], []
+    of every scene; with ``fuse`` (frames, spacing) also the poses of each frame fused with up to frames - 1
+    earlier frames of its trajectory, ``spacing`` frames apart (network and exact depths)."""
+    out = {key: [] for key in ("pred", "oracle", "chance", "gt", "l1", "fused", "fused_oracle")}
+    nll = []
+    h = loc.model.hparams
     for sc in scenes:
         index = [(k, i) for k in reader.trajectory_ids(sc.name) for i in range(len(reader.trajectory(sc.name, k)))]
         chosen = [index[j] for j in sorted(rng.choice(len(index), min(frames_per_scene, len(index)), replace=False))]
         poses = {k: _poses(reader, sc.name, k) for k in {k for k, _ in chosen}}
         gt = np.stack([poses[k][i] for k, i in chosen])
         depths = _predict(loc, [reader.frame(sc.name, k, i) for k, i in chosen], size, batch_size)
-        h = loc.model.hparams
         labels = floorplan_depths(sc.caster, gt, h.num_columns, sc.fov, h.d_min, h.d_max)
         matcher = loc.model.matcher(sc.table, sc.fov)
-        pred.append(np.stack([matcher.localize(d) for d in depths]))
-        oracle.append(np.stack([matcher.localize(d) for d in labels]))
+        out["pred"].append(np.stack([matcher.localize(d) for d in depths]))
+        out["oracle"].append(np.stack([matcher.localize(d) for d in labels]))
         nll += [v for v in (matcher.nll_per_temperature(d, p) for d, p in zip(labels, gt)) if v is not None]
         cells = np.unravel_index(rng.choice(sc.floor_cells, len(chosen)), sc.table.valid.shape)
-        chance.append(sc.table.pose_of(*cells, rng.integers(0, sc.table.n_orientations, len(chosen))))
-        truth.append(gt)
-        l1.append(np.abs(depths - labels).mean(axis=1))
-    return {"pred": np.concatenate(pred), "oracle": np.concatenate(oracle), "chance": np.concatenate(chance),
-            "gt": np.concatenate(truth), "depth_l1": float(np.concatenate(l1).mean()),
+        out["chance"].append(sc.table.pose_of(*cells, rng.integers(0, sc.table.n_orientations, len(chosen))))
+        out["gt"].append(gt)
+        out["l1"].append(np.abs(depths - labels).mean(axis=1))
+        if fuse is not None:
+            count, spacing = fuse
+            for (k, i), current, own in zip(chosen, gt, depths):
+                steps = [t for t in range(i - spacing, i - count * spacing, -spacing) if t >= 0]  # earlier frames
+                relative = np.stack([relative_motion(current, poses[k][t]) for t in [i, *steps]])
+                earlier = _predict(loc, [reader.frame(sc.name, k, t) for t in steps], size, batch_size) if steps \
+                    else np.empty((0, h.num_columns))
+                exact = floorplan_depths(sc.caster, poses[k][[i, *steps]], h.num_columns, sc.fov, h.d_min, h.d_max)
+                out["fused"].append(matcher.localize_fused(np.concatenate([own[None], earlier]), relative)[None])
+                out["fused_oracle"].append(matcher.localize_fused(exact, relative)[None])
+    result = {key: np.concatenate(value) for key, value in out.items() if value and key != "l1"}
+    return {**result, "depth_l1": float(np.concatenate(out["l1"]).mean()),
             "oracle_temperature": calibrated_temperature(np.stack(nll))}
 
 
@@ -179,9 +196,14 @@ def markdown_table(metrics: dict) -> str:
     step = seq["steps"]
     rows = [("this localizer", metrics["single_frame"], seq["success"][-1]),
             ("oracle: exact floor-plan depths, same matching and filter", metrics["oracle"]["single_frame"],
-             metrics["oracle"]["sequential"]["final"]),
-            ("uniform random pose on the floor", metrics["random_floor"], None),
-            ("F3Loc, Gibson(f), monocular (published)", PUBLISHED_F3LOC, PUBLISHED_F3LOC["sequential_1m_step_100"])]
+             metrics["oracle"]["sequential"]["final"])]
+    fused = metrics.get("fused")
+    if fused:
+        what = f"{fused['frames']} frames fused ({fused['spacing']} apart)"
+        rows += [(f"this localizer, {what}", fused["single_frame"], None),
+                 (f"oracle, {what}", fused["oracle"], None)]
+    rows += [("uniform random pose on the floor", metrics["random_floor"], None),
+             ("F3Loc, Gibson(f), monocular (published)", PUBLISHED_F3LOC, PUBLISHED_F3LOC["sequential_1m_step_100"])]
     lines = [f"## Localization: {metrics['root']} ({metrics['split']} scenes)", "",
              "| method | R@0.1 m | R@0.5 m | R@1 m | R@1 m, 30° | "
              f"sequential success @1 m (step {step}; F3Loc: 100) |",
@@ -258,7 +280,8 @@ def plot_recall(curves: dict, out: str | Path) -> Path:
 def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Path, out_dir: str | Path,
                        split: str = "test",
                        frames_per_scene: int = 64, sequence_length: int = 100, num_sequences: int = 32,
-                       sequence_stride: int = 2, fov: float | None = None, image_size: int | None = None,
+                       sequence_stride: int = 2, fuse_frames: int = 6, fuse_spacing: int = 12,
+                       fov: float | None = None, image_size: int | None = None,
                        cache_dir: str | Path | None = None, table: TableSpec | None = None,
                        temperature: float | None = None, batch_size: int = 32, device: str = "cpu",
                        seed: int = 0) -> dict:
@@ -266,6 +289,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     ``split`` scenes of the dataset at ``root``; writes the outputs (module docstring) to ``out_dir`` and
     returns the metrics dict.
 
+    ``fuse_frames`` (1: off) and ``fuse_spacing``: the fused recall's frames and their spacing in frames;
     ``fov`` degrees: for scenes without camera metadata (default: the checkpoint's); ``image_size``: network
     input side (default: the checkpoint's training size); ``cache_dir``: ray-table cache; ``table``: table
     settings (default: the checkpoint's training data's); ``temperature``: the filter's likelihood lambda
@@ -274,7 +298,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     """
     for name, value in (("frames_per_scene", frames_per_scene), ("sequence_length", sequence_length),
                         ("num_sequences", num_sequences), ("sequence_stride", sequence_stride),
-                        ("batch_size", batch_size)):
+                        ("fuse_frames", fuse_frames), ("fuse_spacing", fuse_spacing), ("batch_size", batch_size)):
         if int(value) < 1:
             raise ValueError(f"{name} must be at least 1, got {value}")
     if temperature is not None and not float(temperature) > 0:
@@ -297,7 +321,8 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     lam = float(loc.model.hparams.temperature if temperature is None else temperature)
     scenes = [_scene(reader, e.name, loc, table_spec, cache_dir, fov) for e in entries]
     rngs = [np.random.default_rng([int(seed), stream]) for stream in range(2)]
-    frames = _single_frames(reader, scenes, loc, size, int(frames_per_scene), int(batch_size), rngs[0])
+    fuse = (int(fuse_frames), int(fuse_spacing)) if int(fuse_frames) > 1 else None
+    frames = _single_frames(reader, scenes, loc, size, int(frames_per_scene), int(batch_size), fuse, rngs[0])
     errors, oracle_errors = _sequences(reader, scenes, loc, size, int(sequence_length), int(num_sequences),
                                        int(sequence_stride), int(batch_size), lam, frames["oracle_temperature"],
                                        rngs[1])
@@ -313,6 +338,9 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
         "depth_l1_m": frames["depth_l1"], "median_position_error_m": float(np.median(dist)),
         "single_frame": recall(frames["pred"], frames["gt"]),
         "random_floor": recall(frames["chance"], frames["gt"]),
+        "fused": None if fuse is None else {"frames": fuse[0], "spacing": fuse[1],
+                                            "single_frame": recall(frames["fused"], frames["gt"]),
+                                            "oracle": recall(frames["fused_oracle"], frames["gt"])},
         "sequential": {"threshold_m": SEQUENTIAL_THRESHOLD, "sequences": int(len(errors)),
                        "steps": int(sequence_length), "stride": int(sequence_stride),
                        "success": [float(v) for v in success], "final": float(success[-1])},
@@ -349,6 +377,7 @@ def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
     return evaluate_localizer(cfg.get("ckpt_path"), data["root"], run_dir, split=opts.split,
                               frames_per_scene=opts.frames_per_scene, sequence_length=opts.sequence_length,
                               num_sequences=opts.num_sequences, sequence_stride=opts.sequence_stride,
+                              fuse_frames=opts.fuse_frames, fuse_spacing=opts.fuse_spacing,
                               fov=data.get("fov"), image_size=data.get("image_size"),
                               cache_dir=data.get("table_cache_dir"), table=TableSpec.from_data_hparams(data),
                               temperature=opts.temperature, batch_size=opts.batch_size, device=device,

@@ -8,6 +8,10 @@ absolute ray differences in metres; the pose is the argmax (0.1 m, 10 degrees).
 Calibration: the temperature that makes the normalised likelihood over the table best predict the true
 (cell, orientation) of held-out frames (least mean negative log-likelihood over a grid of candidates).
 
+Fusion: frames taken at known poses relative to the current one (the robot's odometry) are matched
+together: each frame's L1 volume is re-indexed by the current pose it implies (``moved_to_current``) and
+the volumes are summed, so a candidate pose must explain every frame (F3Loc's multi-view idea, on the table).
+
 Filtering: a histogram over (cell, orientation); each step shifts it by the odometry (in the robot frame
 of the previous pose) with Gaussian motion noise, multiplies it by the frame's likelihood and normalises.
 The belief is kept as log probabilities.
@@ -115,6 +119,48 @@ class TableMatcher:
     def localize(self, depths: np.ndarray) -> np.ndarray:
         """(N,) column depths -> (3,) most likely pose [x, y, yaw] (metres, radians)."""
         return argmax_pose(self.table, self.log_likelihood(depths))
+
+    def fused_l1(self, depths: np.ndarray, relative: np.ndarray) -> np.ndarray:
+        """(F, N) column depths of F frames taken at ``relative`` (F, 3) poses [dx, dy, dtheta] in the robot
+        frame of the current one (``relative_motion(current, frame)``; the current frame's is 0) -> (Gy, Gx, O)
+        float32 L1 summed over the frames, indexed by the current pose (+inf where a frame's pose is off the
+        table's valid cells)."""
+        depths, relative = np.asarray(depths), np.asarray(relative, dtype=np.float64)
+        if depths.ndim != 2 or relative.shape != (len(depths), 3) or len(depths) == 0:
+            raise ValueError(f"expected (F, N) depths and (F, 3) relative poses, got shapes {depths.shape} and "
+                             f"{relative.shape}")
+        total = np.zeros(self.table.shape, np.float32)
+        for d, rel in zip(depths, relative):
+            total += moved_to_current(self.table, self.ray_l1(d), rel)
+        return total
+
+    def localize_fused(self, depths: np.ndarray, relative: np.ndarray) -> np.ndarray:
+        """(3,) most likely current pose [x, y, yaw] of frames fused as ``fused_l1`` takes them."""
+        return argmax_pose(self.table, -self.fused_l1(depths, relative))
+
+
+def moved_to_current(table: RayTable, volume: np.ndarray, relative, fill: float = np.inf) -> np.ndarray:
+    """A (Gy, Gx, O) ``volume`` over the poses of a frame taken at ``relative`` (3,) [dx, dy, dtheta] (metres
+    ahead / left of the current pose, radians) re-indexed by the current pose: ``out[r, c, o]`` = the value at
+    the cell and orientation the frame was taken from if the current pose is (r, c, o), rounded to the grid;
+    ``fill`` where that lies off the grid."""
+    dx, dy, dtheta = (float(v) for v in relative)
+    if not np.isfinite([dx, dy, dtheta]).all():
+        raise ValueError(f"relative pose must be finite, got {relative}")
+    gy, gx, n = table.shape
+    if volume.shape != (gy, gx, n):
+        raise ValueError(f"volume shape {volume.shape} does not match the table {table.shape}")
+    theta = np.arange(n) * table.orientation_step
+    cols = np.rint((np.cos(theta) * dx - np.sin(theta) * dy) / table.cell).astype(int)
+    rows = np.rint((np.sin(theta) * dx + np.cos(theta) * dy) / table.cell).astype(int)
+    turn = int(np.rint(dtheta / table.orientation_step))
+    out = np.full(volume.shape, fill, volume.dtype)
+    for o in range(n):
+        r, c = rows[o], cols[o]
+        if abs(r) < gy and abs(c) < gx:
+            out[max(0, -r):gy - max(0, r), max(0, -c):gx - max(0, c), o] = \
+                volume[max(0, r):gy - max(0, -r), max(0, c):gx - max(0, -c), (o + turn) % n]
+    return out
 
 
 def calibrated_temperature(nll: np.ndarray, candidates=TEMPERATURE_CANDIDATES) -> float:
