@@ -157,6 +157,25 @@ def test_single_mode_and_bad_input(perfect, plain_world):
         LocalizerPose(loaded, odometry_noise=[-0.1, 0.0], root=plain_world)
 
 
+def test_frames_between_estimates_are_filter_steps_at_their_odometry(plain_world, monkeypatch):
+    tagged_frames(monkeypatch)
+    reader, name = first_test_scene(plain_world)
+    size = reader.frame(name, 0, 0).shape[0]
+    loaded = TrainedLocalizer(OracleDepth(reader, name, size, fov=45.0), size, TableSpec())
+    poses, spec = episode(reader, name, 0)
+    stepped, between = LocalizerPose(loaded, root=plain_world), LocalizerPose(loaded, root=plain_world,
+                                                                              frames_between=3)
+    stepped.reset(spec)
+    between.reset(spec)
+    for t in (0, 4, 8):
+        stepped.estimate(*poses[t], reader.frame(name, 0, t))
+    views = [(tuple(poses[t]), reader.frame(name, 0, t)) for t in (0, 4, 8)]
+    assert between.estimate(*poses[12], reader.frame(name, 0, 12), between=views) == \
+        stepped.estimate(*poses[12], reader.frame(name, 0, 12))
+    with pytest.raises(ValueError, match="frames_between"):
+        LocalizerPose(loaded, mode="single", frames_between=2, root=plain_world)
+
+
 def test_rollout_with_the_localizer_pose_in_lockstep(perfect, plain_world):
     from flona.evaluation.agents import LocAStarAgent
     from flona.evaluation.protocol import RolloutProtocol
@@ -233,6 +252,9 @@ def test_evaluation_with_perfect_depths_tracks_the_sequences(plain_world, tmp_pa
     for key, value in single.items():
         assert oracle["single_frame"][key] == pytest.approx(value, abs=5.0), key
     assert oracle["sequential"]["final"] >= 90
+    fused = metrics["fused"]  # 6 frames, 12 apart, at their true relative poses
+    assert fused["frames"] == 6 and fused["single_frame"] == fused["oracle"]
+    assert fused["single_frame"]["recall_1m"] >= single["recall_1m"]
     curve = metrics["recall_curve"]
     i = curve["thresholds_m"].index(1.0)
     assert curve["network"][i] == single["recall_1m"] and curve["random"][i] == chance["recall_1m"]

@@ -69,6 +69,7 @@ class LocalizationEvalConfig:
     sequence_stride: int = 2
     fuse_frames: int = 6
     fuse_spacing: int = 12
+    motion_std: tuple[float, float] = (0.1, 0.1)
     temperature: float | None = None
     batch_size: int = 32
     device: str | None = None  # None: ``evaluation.device`` of the config when it has one, else cpu
@@ -153,7 +154,7 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse
 
 
 def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, temperature, oracle_temperature,
-               rng) -> tuple[np.ndarray, np.ndarray]:
+               motion_std, rng) -> tuple[np.ndarray, np.ndarray]:
     """(S, length) position errors (metres) of filtered windows drawn uniformly (without replacement) among
     all windows of the scenes' trajectories: fed the network's depths (likelihood ``temperature``), and fed
     the exact ones (``oracle_temperature``)."""
@@ -176,7 +177,7 @@ def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, tem
         depths = _predict(loc, [reader.frame(sc.name, k, int(i)) for i in steps], size, batch_size)
         exact = floorplan_depths(sc.caster, poses[steps], h.num_columns, sc.fov, h.d_min, h.d_max)
         for seen, out, lam in ((depths, errors, temperature), (exact, oracle_errors, oracle_temperature)):
-            filt = loc.model.histogram_filter(sc.table, sc.fov, temperature=lam)  # F3Loc's motion noise
+            filt = loc.model.histogram_filter(sc.table, sc.fov, *motion_std, temperature=lam)
             errs = []
             for t, i in enumerate(steps):
                 odometry = relative_motion(poses[steps[t - 1]], poses[i]) if t else None
@@ -281,6 +282,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
                        split: str = "test",
                        frames_per_scene: int = 64, sequence_length: int = 100, num_sequences: int = 32,
                        sequence_stride: int = 2, fuse_frames: int = 6, fuse_spacing: int = 12,
+                       motion_std: tuple[float, float] = (0.1, 0.1),
                        fov: float | None = None, image_size: int | None = None,
                        cache_dir: str | Path | None = None, table: TableSpec | None = None,
                        temperature: float | None = None, batch_size: int = 32, device: str = "cpu",
@@ -290,6 +292,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     returns the metrics dict.
 
     ``fuse_frames`` (1: off) and ``fuse_spacing``: the fused recall's frames and their spacing in frames;
+    ``motion_std`` [metres, radians]: the filter's motion noise per step (F3Loc's: 0.1, 0.1);
     ``fov`` degrees: for scenes without camera metadata (default: the checkpoint's); ``image_size``: network
     input side (default: the checkpoint's training size); ``cache_dir``: ray-table cache; ``table``: table
     settings (default: the checkpoint's training data's); ``temperature``: the filter's likelihood lambda
@@ -303,6 +306,8 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
             raise ValueError(f"{name} must be at least 1, got {value}")
     if temperature is not None and not float(temperature) > 0:
         raise ValueError(f"temperature must be positive, got {temperature}")
+    if len(motion_std) != 2 or not all(float(v) > 0 for v in motion_std):
+        raise ValueError(f"motion_std must be two positive numbers [metres, radians], got {motion_std}")
     if isinstance(ckpt_path, TrainedLocalizer):
         loc, ckpt_path = ckpt_path, "(in memory)"
         loc.model.to(device).eval()
@@ -325,7 +330,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     frames = _single_frames(reader, scenes, loc, size, int(frames_per_scene), int(batch_size), fuse, rngs[0])
     errors, oracle_errors = _sequences(reader, scenes, loc, size, int(sequence_length), int(num_sequences),
                                        int(sequence_stride), int(batch_size), lam, frames["oracle_temperature"],
-                                       rngs[1])
+                                       tuple(float(v) for v in motion_std), rngs[1])
     success = sequential_success(errors, SEQUENTIAL_THRESHOLD)
     oracle_success = sequential_success(oracle_errors, SEQUENTIAL_THRESHOLD)
     dist, _ = pose_errors(frames["pred"], frames["gt"])
@@ -342,6 +347,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
                                             "single_frame": recall(frames["fused"], frames["gt"]),
                                             "oracle": recall(frames["fused_oracle"], frames["gt"])},
         "sequential": {"threshold_m": SEQUENTIAL_THRESHOLD, "sequences": int(len(errors)),
+                       "motion_std": [float(v) for v in motion_std],
                        "steps": int(sequence_length), "stride": int(sequence_stride),
                        "success": [float(v) for v in success], "final": float(success[-1])},
         "oracle": {"single_frame": recall(frames["oracle"], frames["gt"]), "temperature": frames["oracle_temperature"],
@@ -378,6 +384,7 @@ def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
                               frames_per_scene=opts.frames_per_scene, sequence_length=opts.sequence_length,
                               num_sequences=opts.num_sequences, sequence_stride=opts.sequence_stride,
                               fuse_frames=opts.fuse_frames, fuse_spacing=opts.fuse_spacing,
+                              motion_std=opts.motion_std,
                               fov=data.get("fov"), image_size=data.get("image_size"),
                               cache_dir=data.get("table_cache_dir"), table=TableSpec.from_data_hparams(data),
                               temperature=opts.temperature, batch_size=opts.batch_size, device=device,
