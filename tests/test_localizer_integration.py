@@ -13,7 +13,7 @@ from flona.data.transforms import IMAGENET_MEAN, IMAGENET_STD, prepare_image
 from flona.errors import CheckpointError
 from flona.evaluation.episode import EpisodeSpec
 from flona.evaluation.pose_sources import make_pose_source
-from flona.localization import F3LocLocalizer, LocalizerDataModule, RayCaster, floorplan_depths
+from flona.localization import F3LocLocalizer, LocalizerDataModule, RayCaster, floorplan_depths, relative_motion
 from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
 from flona.localization.evaluation import evaluate_localizer, evaluate_localizer_from_config
 from flona.evaluation.localizer_pose import LocalizerPose
@@ -174,6 +174,16 @@ def test_frames_between_estimates_are_filter_steps_at_their_odometry(plain_world
         stepped.estimate(*poses[12], reader.frame(name, 0, 12))
     with pytest.raises(ValueError, match="frames_between"):
         LocalizerPose(loaded, mode="single", frames_between=2, root=plain_world)
+    # fused mode: each estimate matches its frame with those of the last fuse_frames - 1 estimates
+    fused = LocalizerPose(loaded, mode="fused", fuse_frames=2, root=plain_world)
+    fused.reset(spec)
+    for t in (0, 8):
+        fused.estimate(*poses[t], reader.frame(name, 0, t))
+    matcher = fused.matcher(name)
+    depths = loaded.model.predict_depths_eval(torch.from_numpy(np.stack(
+        [prepare_image(reader.frame(name, 0, t), size, square="crop") for t in (16, 8)]))).numpy()
+    relative = np.stack([relative_motion(poses[16], poses[t]) for t in (16, 8)])
+    assert np.allclose(fused.estimate(*poses[16], reader.frame(name, 0, 16)), matcher.localize_fused(depths, relative))
 
 
 def test_rollout_with_the_localizer_pose_in_lockstep(perfect, plain_world):

@@ -3,12 +3,14 @@
 ``flona.evaluation.pose_sources.make_pose_source`` imports it when a config asks for it.
 
 Per estimate the network predicts the current frame's column depths; ``mode="single"`` matches them
-alone against the scene's ray table, ``mode="filter"`` runs a histogram filter over the episode: reset
-at each episode (uniform, or a Gaussian around the start pose with ``init="start"``), moved between two
+alone against the scene's ray table, ``mode="fused"`` together with the frames of the episode's last
+``fuse_frames - 1`` estimates at their odometry (``TableMatcher.localize_fused``), ``mode="filter"`` runs a
+histogram filter over the episode: reset at each episode (uniform, or a Gaussian around the start pose with ``init="start"``), moved between two
 estimates by the odometry = the relative motion of the two TRUE poses (plus optional Gaussian noise),
 then updated by the frame. With ``frames_between`` > 0 the filter also steps through that many frames of
 the waypoints passed since the last estimate (the rollout renders them for it), each at its odometry: more
-views per plan, as a robot whose camera keeps running between plans has. Estimates lie on the table's grid (0.1 m, 10 degrees by default).
+views per plan, as a robot whose camera keeps running between plans has. Estimates lie on the table's grid
+(0.1 m, 10 degrees by default).
 
 Scenes: the floor plan, map frame and camera fov of ``episode.scene`` come from the dataset at ``root``
 (the one the episodes are drawn from), or from ``scenes`` {name: (floor_plan, frame)} (objects with
@@ -30,7 +32,7 @@ from flona.localization.checkpoint import TrainedLocalizer, load_localizer
 from flona.localization.filter import HistogramFilter, TableMatcher, relative_motion
 from flona.map_frame import MapFrame
 
-MODES = ("filter", "single")
+MODES = ("filter", "single", "fused")
 INITS = ("uniform", "start")
 
 
@@ -64,7 +66,8 @@ class LocalizerPose:
                  init: str = "uniform", init_std: Sequence[float] = (0.5, 0.5),
                  motion_std: Sequence[float] = (0.1, 0.1), odometry_noise: Sequence[float] = (0.0, 0.0),
                  image_size: int | None = None, fov: float | None = None, temperature: float | None = None,
-                 frames_between: int = 0, table_cache_dir: str | Path | None = None, device: str = "cpu", root: str | Path | None = None,
+                 frames_between: int = 0, fuse_frames: int = 6, table_cache_dir: str | Path | None = None,
+                 device: str = "cpu", root: str | Path | None = None,
                  scenes: Mapping[str, Any] | None = None, seed: int = 0):
         if mode not in MODES:
             raise ValueError(f"pose.mode must be one of {MODES}, got {mode!r}")
@@ -80,6 +83,9 @@ class LocalizerPose:
                              f"{frames_between} with mode {mode!r}")
         self.mode, self.init, self.seed = mode, init, int(seed)
         self.frames_between = int(frames_between)
+        if int(fuse_frames) < 1:
+            raise ValueError(f"pose.fuse_frames must be >= 1, got {fuse_frames}")
+        self.fuse_frames = int(fuse_frames)
         self.init_std = _pair(init_std, "init_std", positive=True)
         self.motion_std = _pair(motion_std, "motion_std", positive=True)
         self.odometry_noise = _pair(odometry_noise, "odometry_noise", positive=False)
@@ -107,6 +113,7 @@ class LocalizerPose:
         self._matcher: TableMatcher | None = None
         self._filter: HistogramFilter | None = None
         self._previous: np.ndarray | None = None
+        self._kept: list[tuple[np.ndarray, np.ndarray]] = []  # fused mode: (dead-reckoned pose, depths) of the last estimates
         self._rng: np.random.Generator | None = None
 
     def fork(self) -> "LocalizerPose":
@@ -172,12 +179,28 @@ class LocalizerPose:
         depths = self.localizer.model.predict_depths_eval(batch).float().cpu().numpy()
         if self.mode == "single":
             pose = self._matcher.localize(depths[-1])
-            self._previous = np.array([true_x, true_y, true_yaw], dtype=np.float64)
-            return float(pose[0]), float(pose[1]), float(pose[2])
-        for (true, _), d in zip(views, depths):
-            true = np.asarray(true, dtype=np.float64)
-            odometry = None if self._previous is None else self._odometry(self._previous, true)
-            pose = self._filter.step(d, odometry)
-            self._previous = true
+        elif self.mode == "fused":
+            pose = self._fused(np.array([true_x, true_y, true_yaw], dtype=np.float64), depths[-1])
+        else:
+            for (true, _), d in zip(views, depths):
+                true = np.asarray(true, dtype=np.float64)
+                odometry = None if self._previous is None else self._odometry(self._previous, true)
+                pose = self._filter.step(d, odometry)
+                self._previous = true
+        self._previous = np.array([true_x, true_y, true_yaw], dtype=np.float64)
         return float(pose[0]), float(pose[1]), float(pose[2])
+
+    def _fused(self, true: np.ndarray, depths: np.ndarray) -> np.ndarray:
+        """Fused mode: the pose that best explains ``depths`` (N,) and those kept of the last estimates, placed by
+        dead reckoning on the (possibly noisy) odometry."""
+        if self._previous is None:
+            here = true
+        else:
+            dx, dy, dtheta = self._odometry(self._previous, true)
+            x, y, yaw = self._kept[-1][0]
+            here = np.array([x + np.cos(yaw) * dx - np.sin(yaw) * dy, y + np.sin(yaw) * dx + np.cos(yaw) * dy,
+                             yaw + dtheta])
+        self._kept = [*self._kept, (here, depths)][-self.fuse_frames:]
+        relative = np.stack([relative_motion(here, pose) for pose, _ in self._kept])
+        return self._matcher.localize_fused(np.stack([d for _, d in self._kept]), relative)
 
