@@ -217,7 +217,7 @@ def test_rollout_with_the_localizer_pose_in_lockstep(perfect, plain_world):
 
 def test_missing_checkpoint_names_the_config_key(micro_world, tmp_path):
     cfg = compose("train", ["pose=localizer", f"data.root={micro_world}", f"paths.data_dir={tmp_path}"])
-    assert cfg.pose.checkpoint is None and cfg.pose.mode == "filter"
+    assert cfg.pose.checkpoint is None and cfg.pose.mode == "fused"
     with pytest.raises(ValueError, match="pose.checkpoint is required"):
         make_pose_source(cfg.pose)
     cfg.pose.checkpoint = str(tmp_path / "missing.ckpt")

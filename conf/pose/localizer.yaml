@@ -1,8 +1,9 @@
 # The F3Loc-style localizer's pose from the rendered frames (flona.evaluation.localizer_pose.LocalizerPose).
 name: localizer
 checkpoint: null            # required: <f3loc run dir>/checkpoints/last.ckpt (python -m flona.train +experiment=f3loc)
-mode: filter                # filter: histogram filter over the episode | single: every frame on its own |
-#                             fused: every frame matched with the frames of the last fuse_frames - 1 estimates
+mode: fused                 # fused: every frame matched with the frames of the last fuse_frames - 1 estimates at
+#                             their odometry (chosen on the validation scenes: Loc-A*(F3) 79.6 % against the filter's
+#                             55.8) | filter: a histogram filter over the episode (F3Loc's) | single: every frame alone
 init: uniform               # filter start: uniform over the floor plan | start: a Gaussian around the start pose
 init_std: [0.5, 0.5]        # metres, radians: spread of init=start
 motion_std: [0.1, 0.1]      # metres, radians: the filter's motion noise (F3Loc's)
