@@ -172,6 +172,16 @@ def test_frames_between_estimates_are_filter_steps_at_their_odometry(plain_world
     views = [(tuple(poses[t]), reader.frame(name, 0, t)) for t in (0, 4, 8)]
     assert between.estimate(*poses[12], reader.frame(name, 0, 12), between=views) == \
         stepped.estimate(*poses[12], reader.frame(name, 0, 12))
+    # handed more frames than it asks for (another reader of the rollout asked for more): the last ones only
+    fewer, alone = LocalizerPose(loaded, root=plain_world, frames_between=2), LocalizerPose(loaded, root=plain_world)
+    for source in (fewer, alone):
+        source.reset(spec)
+        source.estimate(*poses[0], reader.frame(name, 0, 0))
+    for t in (4, 8):
+        alone.estimate(*poses[t], reader.frame(name, 0, t))
+    assert fewer.estimate(*poses[12], reader.frame(name, 0, 12), between=views) == \
+        alone.estimate(*poses[12], reader.frame(name, 0, 12))
+    assert np.array_equal(fewer._filter.log_belief, alone._filter.log_belief)  # the same steps, not only the argmax
     with pytest.raises(ValueError, match="frames_between"):
         LocalizerPose(loaded, mode="single", frames_between=2, root=plain_world)
     # fused mode: each estimate matches its frame with those of the last fuse_frames - 1 estimates

@@ -5,8 +5,8 @@
 Per estimate the network predicts the current frame's column depths; ``mode="single"`` matches them
 alone against the scene's ray table, ``mode="fused"`` together with the frames of the episode's last
 ``fuse_frames - 1`` estimates at their odometry (``TableMatcher.localize_fused``), ``mode="filter"`` runs a
-histogram filter over the episode: reset at each episode (uniform, or a Gaussian around the start pose with ``init="start"``), moved between two
-estimates by the odometry = the relative motion of the two TRUE poses (plus optional Gaussian noise),
+histogram filter over the episode: reset at each episode (uniform, or a Gaussian around the start pose with
+``init="start"``), moved between two estimates by the odometry = the relative motion of the two TRUE poses (plus optional Gaussian noise),
 then updated by the frame. With ``frames_between`` > 0 the filter also steps through that many frames of
 the waypoints passed since the last estimate (the rollout renders them for it), each at its odometry: more
 views per plan, as a robot whose camera keeps running between plans has. Estimates lie on the table's grid
@@ -29,7 +29,7 @@ import torch
 from flona.data.transforms import prepare_image
 from flona.evaluation.episode import EpisodeSpec, episode_seed
 from flona.localization.checkpoint import TrainedLocalizer, load_localizer
-from flona.localization.filter import HistogramFilter, TableMatcher, relative_motion
+from flona.localization.filter import HistogramFilter, TableMatcher, apply_motion, relative_motion
 from flona.map_frame import MapFrame
 
 MODES = ("filter", "single", "fused")
@@ -113,7 +113,7 @@ class LocalizerPose:
         self._matcher: TableMatcher | None = None
         self._filter: HistogramFilter | None = None
         self._previous: np.ndarray | None = None
-        self._kept: list[tuple[np.ndarray, np.ndarray]] = []  # fused mode: (dead-reckoned pose, depths) of the last estimates
+        self._kept: list[tuple[np.ndarray, np.ndarray]] = []  # fused: (dead-reckoned pose, depths) per estimate
         self._rng: np.random.Generator | None = None
 
     def fork(self) -> "LocalizerPose":
@@ -169,7 +169,9 @@ class LocalizerPose:
             raise RuntimeError("LocalizerPose.estimate before reset(episode)")
         if image is None:
             raise ValueError("the localizer pose source needs the current frame (got image=None)")
-        views = [*between, ((true_x, true_y, true_yaw), image)]
+        # the rollout renders as many frames between plans as its most demanding reader asks for: take ours
+        earlier = list(between)[-self.frames_between:] if self.frames_between else []
+        views = [*earlier, ((true_x, true_y, true_yaw), image)]
         for _, frame in views:
             frame = np.asarray(frame)
             if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
@@ -193,13 +195,8 @@ class LocalizerPose:
     def _fused(self, true: np.ndarray, depths: np.ndarray) -> np.ndarray:
         """Fused mode: the pose that best explains ``depths`` (N,) and those kept of the last estimates, placed by
         dead reckoning on the (possibly noisy) odometry."""
-        if self._previous is None:
-            here = true
-        else:
-            dx, dy, dtheta = self._odometry(self._previous, true)
-            x, y, yaw = self._kept[-1][0]
-            here = np.array([x + np.cos(yaw) * dx - np.sin(yaw) * dy, y + np.sin(yaw) * dx + np.cos(yaw) * dy,
-                             yaw + dtheta])
+        here = true if self._previous is None else apply_motion(self._kept[-1][0],
+                                                                 self._odometry(self._previous, true))
         self._kept = [*self._kept, (here, depths)][-self.fuse_frames:]
         relative = np.stack([relative_motion(here, pose) for pose, _ in self._kept])
         return self._matcher.localize_fused(np.stack([d for _, d in self._kept]), relative)

@@ -1,9 +1,9 @@
 """Where an agent's pose comes from during a rollout: the truth, the truth plus noise, or the localizer.
 
 A pose source serves one episode at a time: ``reset(episode)`` at its start, then ``estimate`` before
-each plan with the true pose and the current frame (and, for a source with ``frames_between`` > 0, that
-many (true pose, frame) pairs from the waypoints passed since its last estimate). The rollout runs several episodes at once and
-asks ``fork()`` for one independent instance per running episode.
+each plan with the true pose and the current frame (and, for a source with ``frames_between`` > 0, at least
+that many (true pose, frame) pairs from the waypoints passed since its last estimate). The rollout runs
+several episodes at once and asks ``fork()`` for one independent instance per running episode.
 
 ``make_pose_source(cfg)`` builds one from a config node ``{name: <kind>, <builder keyword arguments>...}``
 (``conf/pose/*.yaml``); the localizer's module (``localizer_pose``, which needs torch) is imported only

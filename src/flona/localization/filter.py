@@ -172,6 +172,15 @@ def calibrated_temperature(nll: np.ndarray, candidates=TEMPERATURE_CANDIDATES) -
     return float(candidates[int(np.argmin(nll.mean(axis=0)))])
 
 
+def apply_motion(pose: np.ndarray, odometry) -> np.ndarray:
+    """(3,) the pose reached from ``pose`` [x, y, yaw] by ``odometry`` [dx, dy, dtheta] (metres along / left of
+    its heading, radians): the inverse of ``relative_motion``."""
+    x, y, yaw = (float(v) for v in pose)
+    dx, dy, dtheta = (float(v) for v in odometry)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, yaw + dtheta])
+
+
 def relative_motion(previous: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Odometry (3,) [dx, dy, dtheta] from pose ``previous`` to ``current`` ([x, y, yaw] each): metres
     along / left of the previous heading (R(-yaw) @ (p - p_prev)), radians wrapped to [-pi, pi)."""
