@@ -346,3 +346,54 @@ def test_localizer_evaluates_on_the_released_data(released_pair, tmp_path):
     assert metrics["scenes"] == ["Adrian_0", "Adrian_1"] and metrics["frames"] == 16
     assert metrics["depth_l1_m"] < 1e-6  # the inner walls of the two floors differ: the wrong map would show
     assert metrics["sequential"]["sequences"] == 2 and (tmp_path / "localization_metrics.json").is_file()
+
+
+def test_sensor_scores_by_hand():
+    from flona.localization.obstacle_evaluation import sensor_scores
+
+    walls = np.array([[5.0, 5.0, 2.0, 2.0, 5.0]])   # columns 2, 3 look at a plan wall 2 m away
+    truth = np.array([[0.8, 2.5, 2.0, 2.0, 5.0]])   # furniture at 0.8 and 2.5 m in columns 0, 1
+    pred = np.array([[1.2, 2.6, 1.5, 2.0, 5.0]])    # both seen (0.4 and 0.1 m too far), a false one on a wall
+    s = sensor_scores(pred, truth, walls, seen_range=3.0, plan_margin=0.3)
+    assert s["true_sightings"] == 2 and s["plan_wall_columns"] == 2
+    assert s["recall"] == 100 and s["recall_within_m"]["1"] == 100
+    assert s["recall_placed_within_m"] == {"0.25": 50.0, "0.5": 100.0}
+    assert s["false_on_plan_walls"] == 50 and s["false_on_all"] == pytest.approx(100 / 3)
+    assert s["placement_error_m"]["median"] == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="differ"):
+        sensor_scores(pred[:, :3], truth, walls, 3.0, 0.3)
+
+
+class TraversabilityOracle(F3LocLocalizer):
+    """The exact traversability depths (furniture included) of the (tagged) dataset frames it is shown."""
+
+    def __init__(self, reader: FloNaDataset, size: int, fov: float):
+        super().__init__(num_columns=40, fov=fov, **TINY_NET)
+        self.depths = {}
+        for entry in reader.scenes("test"):
+            caster = RayCaster(reader.trav_map(entry.name), reader.map_frame(entry.name), 20.0)
+            for k in reader.trajectory_ids(entry.name):
+                poses, _ = episode(reader, entry.name, k)
+                for i, label in enumerate(floorplan_depths(caster, poses, 40, fov)):
+                    self.depths[prepare_image(reader.frame(entry.name, k, i), size).tobytes()] = label
+
+    def predict_depths_eval(self, images):
+        return torch.from_numpy(np.stack([self.depths[im.numpy().tobytes()] for im in images]))
+
+
+def test_a_perfect_obstacle_sensor_scores_full_recall_and_no_false_sightings(micro_world, tmp_path, monkeypatch):
+    from flona.localization.obstacle_evaluation import evaluate_obstacle_sensor
+
+    tagged_frames(monkeypatch)
+    reader = FloNaDataset(micro_world)
+    size = reader.frame(reader.scenes("test")[0].name, 0, 0).shape[0]
+    sensor = TrainedLocalizer(TraversabilityOracle(reader, size, 45.0), size, TableSpec(), "traversability")
+    metrics = evaluate_obstacle_sensor(sensor, micro_world, tmp_path, frames_per_scene=40, seed=0)
+    s = metrics["scores"]
+    assert s["true_sightings"] > 0, "the micro world's test frames should see some furniture"
+    assert s["recall"] == 100 and s["false_on_plan_walls"] == 0 and s["false_on_all"] == 0
+    assert abs(s["placement_error_m"]["median"]) < 1e-3 and metrics["depth_l1_m"] < 1e-3
+    assert json.loads((tmp_path / "obstacle_sensor_metrics.json").read_text()) == metrics
+    assert "recall of true sightings | 100.0" in (tmp_path / "obstacle_sensor.md").read_text()
+    with pytest.raises(ValueError, match="no obstacle sensor"):
+        evaluate_obstacle_sensor(TrainedLocalizer(sensor.model, size, TableSpec()), micro_world, tmp_path)

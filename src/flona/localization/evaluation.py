@@ -84,7 +84,7 @@ class _Scene:
     floor_cells: np.ndarray  # (M,) flat indices of valid table cells inside the outer walls
 
 
-def _predict(loc: TrainedLocalizer, images: list[np.ndarray], size: int, batch_size: int) -> np.ndarray:
+def predict_depths(loc: TrainedLocalizer, images: list[np.ndarray], size: int, batch_size: int) -> np.ndarray:
     """(N, num_columns) float64 metres: the network's column depths of uint8 frames, in eval mode."""
     out = [loc.model.predict_depths_eval(prepare_images(images[i:i + batch_size], size, square="crop"))
            for i in range(0, len(images), batch_size)]
@@ -111,9 +111,19 @@ def _scene(reader: FloNaDataset, name: str, loc: TrainedLocalizer, table_spec: T
                   _floor_cells(table, floor_plan, frame))
 
 
-def _poses(reader: FloNaDataset, name: str, k: int) -> np.ndarray:
+def trajectory_poses(reader: FloNaDataset, name: str, k: int) -> np.ndarray:
+    """(T, 3) [x, y, yaw] of trajectory ``k`` of scene ``name`` (metres, radians)."""
     traj = reader.trajectory(name, k)
-    return np.column_stack([traj[:, :2], trajectory_yaws(traj)])  # (T, 3)
+    return np.column_stack([traj[:, :2], trajectory_yaws(traj)])
+
+
+def sample_frames(reader: FloNaDataset, name: str, count: int, rng: np.random.Generator):
+    """Up to ``count`` frames of scene ``name`` drawn uniformly without replacement: their (trajectory, frame)
+    indices in order, each drawn trajectory's poses, and the frames' true poses (count, 3)."""
+    index = [(k, i) for k in reader.trajectory_ids(name) for i in range(len(reader.trajectory(name, k)))]
+    chosen = [index[j] for j in sorted(rng.choice(len(index), min(count, len(index)), replace=False))]
+    poses = {k: trajectory_poses(reader, name, k) for k in {k for k, _ in chosen}}
+    return chosen, poses, np.stack([poses[k][i] for k, i in chosen])
 
 
 def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse, rng) -> dict:
@@ -124,11 +134,8 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse
     nll = []
     h = loc.model.hparams
     for sc in scenes:
-        index = [(k, i) for k in reader.trajectory_ids(sc.name) for i in range(len(reader.trajectory(sc.name, k)))]
-        chosen = [index[j] for j in sorted(rng.choice(len(index), min(frames_per_scene, len(index)), replace=False))]
-        poses = {k: _poses(reader, sc.name, k) for k in {k for k, _ in chosen}}
-        gt = np.stack([poses[k][i] for k, i in chosen])
-        depths = _predict(loc, [reader.frame(sc.name, k, i) for k, i in chosen], size, batch_size)
+        chosen, poses, gt = sample_frames(reader, sc.name, frames_per_scene, rng)
+        depths = predict_depths(loc, [reader.frame(sc.name, k, i) for k, i in chosen], size, batch_size)
         labels = floorplan_depths(sc.caster, gt, h.num_columns, sc.fov, h.d_min, h.d_max)
         matcher = loc.model.matcher(sc.table, sc.fov)
         out["pred"].append(np.stack([matcher.localize(d) for d in depths]))
@@ -143,7 +150,7 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse
             for (k, i), current, own in zip(chosen, gt, depths):
                 steps = [t for t in range(i - spacing, i - count * spacing, -spacing) if t >= 0]  # earlier frames
                 relative = np.stack([relative_motion(current, poses[k][t]) for t in [i, *steps]])
-                earlier = _predict(loc, [reader.frame(sc.name, k, t) for t in steps], size, batch_size) if steps \
+                earlier = predict_depths(loc, [reader.frame(sc.name, k, t) for t in steps], size, batch_size) if steps \
                     else np.empty((0, h.num_columns))
                 exact = floorplan_depths(sc.caster, poses[k][[i, *steps]], h.num_columns, sc.fov, h.d_min, h.d_max)
                 out["fused"].append(matcher.localize_fused(np.concatenate([own[None], earlier]), relative)[None])
@@ -172,9 +179,9 @@ def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, tem
         j = int(np.searchsorted(bounds, w, side="right"))
         sc, k, _ = lengths[j]
         start = int(w - (bounds[j] - windows[j]))
-        poses = _poses(reader, sc.name, k)
+        poses = trajectory_poses(reader, sc.name, k)
         steps = np.arange(start, start + span, stride)
-        depths = _predict(loc, [reader.frame(sc.name, k, int(i)) for i in steps], size, batch_size)
+        depths = predict_depths(loc, [reader.frame(sc.name, k, int(i)) for i in steps], size, batch_size)
         exact = floorplan_depths(sc.caster, poses[steps], h.num_columns, sc.fov, h.d_min, h.d_max)
         for seen, out, lam in ((depths, errors, temperature), (exact, oracle_errors, oracle_temperature)):
             filt = loc.model.histogram_filter(sc.table, sc.fov, *motion_std, temperature=lam)
@@ -380,6 +387,13 @@ def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
     opts = to_dataclass(LocalizationEvalConfig, cfg.get("localization"), "localization")
     data = OmegaConf.to_container(cfg.data, resolve=True)
     device = opts.device or (cfg.get("evaluation") or {}).get("device", "cpu")
+    loc = load_localizer(cfg.get("ckpt_path"), device, key="ckpt_path")
+    if loc.depth_map == "traversability":  # an obstacle sensor: no floor-plan matching; scored as a sensor
+        from flona.localization.obstacle_evaluation import evaluate_obstacle_sensor
+
+        return evaluate_obstacle_sensor(loc, data["root"], run_dir, split=opts.split,
+                                        frames_per_scene=opts.frames_per_scene, batch_size=opts.batch_size,
+                                        seed=int(cfg.get("seed", 0)), checkpoint=str(cfg.get("ckpt_path")))
     return evaluate_localizer(cfg.get("ckpt_path"), data["root"], run_dir, split=opts.split,
                               frames_per_scene=opts.frames_per_scene, sequence_length=opts.sequence_length,
                               num_sequences=opts.num_sequences, sequence_stride=opts.sequence_stride,

@@ -1,0 +1,144 @@
+"""Offline evaluation of an obstacle sensor (a column-depth network trained on traversability depths,
+``+experiment=obstacle_depth``) on the frames of a dataset's scenes, by the rule the route memory applies.
+
+A column gives a **sighting** when its distance along the ray is below ``seen_range`` and more than
+``plan_margin`` short of the floor plan's own wall along that ray (``flona.data.inputs``). The truth is the
+same rule applied to the ray cast on the traversability map (furniture included) from the frame's pose. Per
+column, over ``frames_per_scene`` seeded frames per scene:
+
+- **recall**: the share of true sightings (furniture within range) the network also reports, overall, within
+  1 / 2 / 3 m and **placed** within 0.25 / 0.5 m of the true distance (a sighting placed too far marks route
+  cells behind the furniture);
+- **false sightings**: the share of columns that look at a floor-plan wall within range (nothing the plan
+  leaves out) on which the network reports one, and the share over all columns without a true sighting;
+- the signed placement error (network minus truth, metres along the ray) of true sightings also reported:
+  median and quartiles; the mean planar depth error (all columns, and columns with something within range).
+
+Outputs in ``out_dir``: ``obstacle_sensor_metrics.json`` and ``obstacle_sensor.md`` (also printed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from flona.data.inputs import InputConfig
+from flona.data.reader import DatasetError, FloNaDataset
+from flona.io import atomic_write_json, atomic_write_text
+from flona.localization.checkpoint import TrainedLocalizer
+from flona.localization.evaluation import predict_depths, sample_frames
+from flona.planning.raycast import RayCaster, column_angles
+
+RANGE_BANDS = (1.0, 2.0, 3.0)  # metres: recall of true sightings nearer than each
+PLACEMENT_TOLERANCES = (0.25, 0.5)  # metres along the ray
+
+
+def sighting_columns(distances: np.ndarray, walls: np.ndarray, seen_range: float, plan_margin: float) -> np.ndarray:
+    """(P, N) bool: columns whose ``distances`` (metres along the ray) give a sighting against the floor
+    plan's ``walls`` (metres along the same rays): nearer than ``seen_range`` and ``plan_margin`` short of the
+    wall (``PolicyInputs.sightings``' rule)."""
+    return (distances < seen_range) & (distances < walls - plan_margin)
+
+
+def sensor_scores(pred: np.ndarray, truth: np.ndarray, walls: np.ndarray, seen_range: float,
+                  plan_margin: float) -> dict:
+    """Per-column scores (module doc) of (P, N) predicted and true obstacle distances and floor-plan wall
+    distances, metres along the rays. Shares in %; None where a share has no columns."""
+    if not pred.shape == truth.shape == walls.shape:
+        raise ValueError(f"predicted {pred.shape}, true {truth.shape} and wall {walls.shape} distances differ")
+    said = sighting_columns(pred, walls, seen_range, plan_margin)
+    real = sighting_columns(truth, walls, seen_range, plan_margin)
+    plan_wall = ~real & (walls < seen_range)
+
+    def share(hit: np.ndarray, of: np.ndarray) -> float | None:
+        return float(100 * hit[of].mean()) if of.any() else None
+
+    error = (pred - truth)[real & said]
+    quartiles = np.percentile(error, [25, 50, 75]).tolist() if error.size else [None] * 3
+    return {
+        "columns": int(pred.size), "true_sightings": int(real.sum()), "plan_wall_columns": int(plan_wall.sum()),
+        "recall": share(said, real),
+        "recall_within_m": {f"{band:g}": share(said, real & (truth < band)) for band in RANGE_BANDS},
+        "recall_placed_within_m": {f"{tol:g}": share(said & (np.abs(pred - truth) < tol), real)
+                                   for tol in PLACEMENT_TOLERANCES},
+        "false_on_plan_walls": share(said, plan_wall),
+        "false_on_all": share(said, ~real),
+        "placement_error_m": {"q25": quartiles[0], "median": quartiles[1], "q75": quartiles[2]},
+    }
+
+
+def _markdown(metrics: dict) -> str:
+    s = metrics["scores"]
+
+    def f(v):
+        return "-" if v is None else f"{v:.1f}"
+
+    q = s["placement_error_m"]
+    q_text = "-" if q["median"] is None else f"{q['median']:+.2f} m [{q['q25']:+.2f}, {q['q75']:+.2f}]"
+    rows = [("recall of true sightings", f(s["recall"])),
+            *((f"recall, furniture within {k} m", f(v)) for k, v in s["recall_within_m"].items()),
+            *((f"recall, placed within {k} m", f(v)) for k, v in s["recall_placed_within_m"].items()),
+            ("false sightings on floor-plan walls within range", f(s["false_on_plan_walls"])),
+            ("false sightings, all columns without a true one", f(s["false_on_all"])),
+            ("placement error of true sightings, median [quartiles]", q_text),
+            ("mean depth error, all columns / within range", f"{metrics['depth_l1_m']:.3f} / "
+                                                               f"{metrics['depth_l1_in_range_m']:.3f} m")]
+    lines = [f"## Obstacle sensor: {metrics['root']} ({metrics['split']} scenes)", "", "| score | % |", "|---|---|",
+             *(f"| {a} | {b} |" for a, b in rows), "",
+             f"{metrics['frames']} frames ({metrics['frames_per_scene']} per scene at most), {s['columns']} columns, "
+             f"{s['true_sightings']} true sightings, {s['plan_wall_columns']} columns on a floor-plan wall within "
+             f"{metrics['seen_range']:g} m. A sighting: nearer than {metrics['seen_range']:g} m and "
+             f"{metrics['plan_margin']:g} m short of the floor plan's wall. Checkpoint: {metrics['checkpoint']}."]
+    return "\n".join(lines) + "\n"
+
+
+def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: str | Path, split: str = "test",
+                             frames_per_scene: int = 64, seen_range: float | None = None,
+                             plan_margin: float | None = None, batch_size: int = 32, seed: int = 0,
+                             checkpoint: str = "(in memory)") -> dict:
+    """Score the obstacle sensor ``loc`` on ``split`` scenes of the dataset at ``root`` (module doc); the
+    sighting rule's ``seen_range`` and ``plan_margin`` (metres) default to ``model.inputs``' defaults."""
+    if loc.depth_map != "traversability":
+        raise ValueError(f"{checkpoint}: a localizer trained on {loc.depth_map} depths is no obstacle sensor")
+    if int(frames_per_scene) < 1 or int(batch_size) < 1:
+        raise ValueError(f"frames_per_scene and batch_size must be >= 1, got {frames_per_scene}, {batch_size}")
+    defaults = InputConfig()
+    seen_range = float(defaults.seen_range if seen_range is None else seen_range)
+    plan_margin = float(defaults.plan_margin if plan_margin is None else plan_margin)
+    reader = FloNaDataset(root)
+    entries = reader.scenes(split)
+    if not entries:
+        raise DatasetError(f"no {split} scenes in {root}")
+    h = loc.model.hparams
+    size = loc.image_size or 96
+    rng = np.random.default_rng(int(seed))
+    preds, truths, walls, l1 = [], [], [], []
+    for entry in entries:
+        name = entry.name
+        fov = float((reader.scene_meta(name) or {}).get("camera", {}).get("fov", h.fov))
+        angles = column_angles(int(h.num_columns), fov)
+        reach = float(h.d_max) / np.cos(np.radians(fov) / 2) + 0.1
+        frame = reader.map_frame(name)
+        obstacles = RayCaster(reader.trav_map(name), frame, reach)
+        plan = RayCaster(reader.floor_plan(name), frame, reach)
+        chosen, _, gt = sample_frames(reader, name, int(frames_per_scene), rng)
+        rays = gt[:, 2:3] + angles[None]
+        planar = predict_depths(loc, [reader.frame(name, k, i) for k, i in chosen], size, int(batch_size))
+        truth = obstacles.cast(gt[:, :2], rays)
+        preds.append(planar / np.cos(angles)[None])
+        truths.append(truth)
+        walls.append(plan.cast(gt[:, :2], rays))
+        l1.append(np.abs(planar - np.clip(truth * np.cos(angles)[None], h.d_min, h.d_max)))
+    pred, truth, wall, l1 = (np.concatenate(v) for v in (preds, truths, walls, l1))
+    metrics = {"checkpoint": str(checkpoint), "root": str(root), "split": split,
+               "scenes": [e.name for e in entries], "frames": int(len(pred)), "frames_per_scene": int(frames_per_scene),
+               "seed": int(seed), "seen_range": seen_range, "plan_margin": plan_margin,
+               "depth_l1_m": float(l1.mean()), "depth_l1_in_range_m": float(l1[truth < seen_range].mean()),
+               "scores": sensor_scores(pred, truth, wall, seen_range, plan_margin)}
+    out_dir = Path(out_dir)
+    text = _markdown(metrics)
+    atomic_write_json(out_dir / "obstacle_sensor_metrics.json", metrics)
+    atomic_write_text(out_dir / "obstacle_sensor.md", text)
+    print(text)
+    return metrics
