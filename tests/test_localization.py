@@ -88,6 +88,12 @@ def test_depth_bins_and_column_angles():
     logits = torch.full((2, 3, 128), -1e4)
     logits[..., 17] = 0.0
     assert torch.allclose(bins.expectation(logits), torch.tensor(float(c[17])))
+    depths = torch.tensor([[0.05, 0.1, 0.37, 2.5, 14.9, 20.0]])
+    soft = bins.soft_labels(depths)
+    assert soft.shape == (1, 6, 128) and torch.allclose(soft.sum(-1), torch.ones(1, 6))
+    assert ((soft > 0).sum(-1) <= 2).all() and soft[0, 0, 0] == 1 and soft[0, -1, -1] == 1
+    u = torch.as_tensor(c) ** -0.2  # the split is linear in d^-0.2, so the weights' mean of u is the depth's u
+    assert torch.allclose(soft @ u, depths.clamp(0.1, 15.0) ** -0.2, atol=1e-5)
     a = column_angles(40, 90.0)
     assert a[0] > 0 > a[-1] and np.allclose(a, -a[::-1]) and np.degrees(a[0]) < 45.0
     assert np.isclose(np.tan(a[0]), (20 - 0.5) / 20)  # f = (N/2) / tan(hfov/2)
@@ -301,6 +307,12 @@ def test_training_step_runs_and_localize_restores_the_mode():
     batches = synthetic_batches(n=2)
     trainer.fit(model, DataLoader(batches, batch_size=None))
     assert np.isfinite(float(trainer.callback_metrics["train/loss"]))
+    logits = model(batches[0]["image"])
+    plain = model.depth_loss(logits, batches[0]["depth"])
+    model.hparams.bin_weight = 0.5  # the likelihood term adds to the loss
+    both = model.depth_loss(logits, batches[0]["depth"])
+    assert "bin_nll" not in plain and torch.allclose(both["loss"], plain["loss"] + 0.5 * both["bin_nll"])
+    model.hparams.bin_weight = 0.0
     table = build_table(*box_room(300, 50))
     model.train()
     images = batches[0]["image"]

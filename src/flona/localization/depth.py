@@ -41,6 +41,22 @@ class DepthBins:
         return torch.softmax(logits, dim=-1) @ centres
 
 
+    def soft_labels(self, depths: torch.Tensor) -> torch.Tensor:
+        """(...) metres -> (..., K) target distribution: each depth's weight split between its two nearest bins,
+        linearly in d^exponent (the bins' own spacing), so that its expectation is the depth (clipped to
+        [d_min, d_max])."""
+        u = torch.as_tensor(self.centres, dtype=depths.dtype, device=depths.device) ** self.exponent
+        x = depths.clamp(self.d_min, self.d_max) ** self.exponent
+        if self.exponent < 0:  # u decreases with depth: flip so that searchsorted sees an increasing axis
+            u, x = -u, -x
+        hi = torch.searchsorted(u, x.contiguous()).clamp(1, len(self) - 1)
+        lo = hi - 1
+        w_hi = ((x - u[lo]) / (u[hi] - u[lo])).clamp(0, 1)
+        target = torch.zeros(*depths.shape, len(self), dtype=depths.dtype, device=depths.device)
+        target.scatter_(-1, lo.unsqueeze(-1), (1 - w_hi).unsqueeze(-1))
+        return target.scatter_add_(-1, hi.unsqueeze(-1), w_hi.unsqueeze(-1))
+
+
 def floorplan_depths(caster: RayCaster, poses: np.ndarray, num_columns: int, fov: float,
                      d_min: float = 0.1, d_max: float = 15.0) -> np.ndarray:
     """Floor-plan depth labels (P, N) float32 metres, clipped to [d_min, d_max], of ``poses`` (P, 3)

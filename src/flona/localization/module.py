@@ -24,7 +24,9 @@ from flona.networks.modes import evaluation_mode
 
 
 class F3LocLocalizer(L.LightningModule):
-    """Column-depth network + loss L1 + ``cosine_weight`` x (1 - cosine similarity) + table matching.
+    """Column-depth network + loss L1 + ``cosine_weight`` x (1 - cosine similarity) + ``bin_weight`` x the
+    bins' cross-entropy against the label split between its two nearest bins (a likelihood over depth, not
+    only its expectation; 0: off, F3Loc's loss) + table matching.
 
     Network: ``backbone`` ... ``dropout`` (see ``ColumnDepthNet``); depth bins: ``num_bins`` uniform in
     d^``bin_exponent`` on [``d_min``, ``d_max``] metres; optimiser: Adam(``lr``, ``weight_decay``) with the
@@ -40,7 +42,7 @@ class F3LocLocalizer(L.LightningModule):
                  feature_index: int = -1, num_columns: int = 40, num_bins: int = 128, d_min: float = 0.1,
                  d_max: float = 15.0, bin_exponent: float = -0.2, embed_dim: int = 128, num_heads: int = 8,
                  dropout: float = 0.0, lr: float = 1e-3, weight_decay: float = 0.0, lr_schedule: str = "constant",
-                 min_lr_ratio: float = 0.0, cosine_weight: float = 20.0,
+                 min_lr_ratio: float = 0.0, cosine_weight: float = 20.0, bin_weight: float = 0.0,
                  fov: float = 45.0, ray_spacing: float = 10.0, num_rays: int | None = None,
                  temperature: float = 40.0, val_localize_frames: int = 256, calibrate_temperature: bool = False):
         super().__init__()
@@ -50,6 +52,8 @@ class F3LocLocalizer(L.LightningModule):
         self.bins = DepthBins(num_bins, d_min, d_max, bin_exponent)
         if not temperature > 0:
             raise ValueError(f"model.temperature must be positive, got {temperature}")
+        if not bin_weight >= 0:
+            raise ValueError(f"model.bin_weight must be >= 0, got {bin_weight}")
         check_lr_schedule(lr_schedule, "model.lr_schedule")
         self._val_pred: list[np.ndarray] = []
         self._val_gt: list[np.ndarray] = []
@@ -63,16 +67,21 @@ class F3LocLocalizer(L.LightningModule):
         """(B, 3, S, S) -> (B, N) expected floor-plan depth per column, metres (in the current mode)."""
         return self.bins.expectation(self.net(images))
 
-    def depth_loss(self, pred: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Loss terms of (B, N) predicted and target depths (metres)."""
+    def depth_loss(self, logits: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Loss terms of (B, N, K) depth-bin logits against (B, N) target depths (metres)."""
+        pred = self.bins.expectation(logits)
         if pred.shape != target.shape:
             raise ValueError(f"predicted depths {tuple(pred.shape)} and labels {tuple(target.shape)} differ")
         l1 = (pred - target).abs().mean()
         cosine = F.cosine_similarity(pred, target, dim=-1).mean()
-        return {"loss": l1 + self.hparams.cosine_weight * (1 - cosine), "depth_l1": l1, "cosine": cosine}
+        terms = {"loss": l1 + self.hparams.cosine_weight * (1 - cosine), "depth_l1": l1, "cosine": cosine}
+        if self.hparams.bin_weight > 0:
+            nll = -(self.bins.soft_labels(target) * torch.log_softmax(logits, -1)).sum(-1).mean()
+            terms.update(loss=terms["loss"] + self.hparams.bin_weight * nll, bin_nll=nll)
+        return terms
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        terms = self.depth_loss(self.predict_depth(batch["image"]), batch["depth"])
+        terms = self.depth_loss(self(batch["image"]), batch["depth"])
         for name, value in terms.items():
             self.log(f"train/{name}", value, prog_bar=name == "loss", batch_size=len(batch["depth"]))
         return terms["loss"]
@@ -81,8 +90,9 @@ class F3LocLocalizer(L.LightningModule):
         self._val_pred, self._val_gt, self._val_nll = [], [], []
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
-        pred = self.predict_depth(batch["image"])  # Lightning runs validation in eval mode, without grad
-        terms = self.depth_loss(pred, batch["depth"])
+        logits = self(batch["image"])  # Lightning runs validation in eval mode, without grad
+        pred = self.bins.expectation(logits)
+        terms = self.depth_loss(logits, batch["depth"])
         for name, value in terms.items():
             self.log(f"val/{name}", value, prog_bar=name == "depth_l1", batch_size=len(pred), sync_dist=True)
         tables = self._table_source()
