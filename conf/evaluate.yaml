@@ -35,6 +35,8 @@ evaluation:
     sensor: none          # none | oracle (rays on the traversability map: the perfect sensor, a reference) |
     #                       network (a trained obstacle-depth network: +experiment=obstacle_depth)
     checkpoint: null      # sensor=network: <obstacle_depth run>/checkpoints/last.ckpt
+    quantile: null        # sensor=network: each column's depth at this quantile of the network's bin distribution
+    #                       (lower: more cautious); null: the distribution's mean
     columns: 40           # sensor=oracle: image columns with a distance each (a network: its own)
     fov: null             # sensor=oracle: degrees; null: the camera's (sightings count within model.inputs.seen_range)
     radius: null          # metres: route cells this close to a sighting cost more; null: model.inputs.seen_radius

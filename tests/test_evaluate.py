@@ -14,6 +14,7 @@ from flona.callbacks import RolloutEvaluation
 from flona.config import compose
 from flona.data.reader import FloNaDataset
 from flona.evaluate import evaluate
+from flona.evaluation.route_memory import NetworkObstacles
 from flona.evaluation.results import recompute_metrics
 from flona.localization import F3LocLocalizer
 from flona.report import main as report_main
@@ -171,6 +172,18 @@ def test_route_follower_with_a_network_obstacle_sensor(micro_world, tmp_path):
     with pytest.raises(ValueError, match="evaluation.obstacles.checkpoint=.*floor-plan depths"):
         evaluate(eval_cfg(tmp_path / "bad", micro_world, *args,
                           f"evaluation.obstacles.checkpoint={paths['floor_plan']}"))
+    # a low quantile of the bins reads nearer than their mean; a quantile outside (0, 1) is refused
+    frames = [SimpleNamespace(image=np.full((32, 32, 3), v, np.uint8)) for v in (40, 200)]
+    mean = NetworkObstacles(paths["traversability"]).distances(frames)
+    near = NetworkObstacles(paths["traversability"], quantile=0.1).distances(frames)
+    assert near.shape == mean.shape == (2, 8) and (near < mean).all()
+    with pytest.raises(ValueError, match="evaluation.obstacles.quantile"):
+        NetworkObstacles(paths["traversability"], quantile=1.5)
+    # python -m flona.evaluate +experiment=obstacle_depth ckpt_path=<sensor>: scored as a sensor, offline
+    scores = evaluate(eval_cfg(tmp_path / "offline", micro_world, "+experiment=obstacle_depth", "logger=none",
+                               f"ckpt_path={paths['traversability']}", "localization.frames_per_scene=4"))
+    assert scores["frames"] == 4 * len(FloNaDataset(micro_world).scenes("test")) and "recall" in scores["scores"]
+    assert (tmp_path / "offline" / "obstacle_sensor.md").is_file()
 
 
 def test_missing_checkpoint_is_named(micro_world, tmp_path):

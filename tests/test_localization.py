@@ -94,6 +94,13 @@ def test_depth_bins_and_column_angles():
     assert ((soft > 0).sum(-1) <= 2).all() and soft[0, 0, 0] == 1 and soft[0, -1, -1] == 1
     u = torch.as_tensor(c) ** -0.2  # the split is linear in d^-0.2, so the weights' mean of u is the depth's u
     assert torch.allclose(soft @ u, depths.clamp(0.1, 15.0) ** -0.2, atol=1e-5)
+    assert torch.allclose(bins.quantile(logits, 0.3), torch.tensor(float(c[17])))  # all mass in one bin
+    two = torch.full((1, 128), -1e4)
+    two[0, [10, 60]] = 0.0  # half the mass near, half far: low quantiles read the near bin, high ones the far
+    assert bins.quantile(two, 0.25).item() == pytest.approx(float(c[10]), abs=1e-4)
+    assert bins.quantile(two, 0.75).item() == pytest.approx(float(c[60]), abs=1e-4)
+    with pytest.raises(ValueError, match="quantile"):
+        bins.quantile(two, 1.0)
     a = column_angles(40, 90.0)
     assert a[0] > 0 > a[-1] and np.allclose(a, -a[::-1]) and np.degrees(a[0]) < 45.0
     assert np.isclose(np.tan(a[0]), (20 - 0.5) / 20)  # f = (N/2) / tan(hfov/2)

@@ -28,7 +28,8 @@ def make_sensor(cfg: DictConfig, bench):
     if o.columns < 1:
         raise ConfigError(f"evaluation.obstacles.columns must be >= 1, got {o.columns}")
     if o.sensor == "network":
-        return NetworkObstacles(o.checkpoint, cfg.evaluation.device, key="evaluation.obstacles.checkpoint")
+        return NetworkObstacles(o.checkpoint, cfg.evaluation.device, key="evaluation.obstacles.checkpoint",
+                                quantile=o.quantile)
     fov = bench.camera.fov if o.fov is None else float(o.fov)
     return OracleObstacles({name: (a.trav_map, a.frame) for name, a in bench.scenes.items()}, fov, int(o.columns))
 

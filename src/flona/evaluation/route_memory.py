@@ -56,11 +56,13 @@ class OracleObstacles:
 
 class NetworkObstacles:
     """A column-depth network trained on traversability depths (``+experiment=obstacle_depth``) as the sensor:
-    the current frame's predicted planar depth per column, turned into the distance along the column's ray."""
+    the current frame's predicted planar depth per column (the bins' expectation, or with ``quantile`` the
+    depth at that quantile of their distribution: lower is more cautious), turned into the distance along the
+    column's ray."""
 
     uses_images = True
 
-    def __init__(self, checkpoint, device: str = "cpu", key: str = "checkpoint"):
+    def __init__(self, checkpoint, device: str = "cpu", key: str = "checkpoint", quantile: float | None = None):
         from flona.errors import CheckpointError
         from flona.localization.checkpoint import load_localizer
 
@@ -69,9 +71,12 @@ class NetworkObstacles:
             raise CheckpointError(f"{key}={checkpoint}: a localizer trained on floor-plan depths (data.depth_map="
                                   f"{self.trained.depth_map}) sees no furniture; train the obstacle sensor with "
                                   "python -m flona.train +experiment=obstacle_depth")
+        if quantile is not None and not 0 < quantile < 1:
+            raise ValueError(f"evaluation.obstacles.quantile must lie in (0, 1) or be null, got {quantile}")
         h = self.trained.model.hparams
         self.angles = column_angles(int(h.num_columns), float(h.fov))
         self.image_size = self.trained.image_size or 96
+        self.quantile = quantile
 
     def distances(self, observations: list[Observation]) -> np.ndarray:
         import torch
@@ -79,8 +84,10 @@ class NetworkObstacles:
         from flona.data.transforms import prepare_image
 
         frames = np.stack([prepare_image(o.image, self.image_size, square="crop") for o in observations])
-        depth = self.trained.model.predict_depths_eval(torch.from_numpy(frames)).float().cpu().numpy()
-        return depth / np.cos(self.angles)[None]
+        images, model = torch.from_numpy(frames), self.trained.model
+        depth = model.predict_depths_eval(images) if self.quantile is None else \
+            model.depth_quantile_eval(images, self.quantile)
+        return depth.float().cpu().numpy() / np.cos(self.angles)[None]
 
 
 def bump_position(obs: Observation, ahead: float) -> np.ndarray | None:

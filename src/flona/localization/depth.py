@@ -41,6 +41,14 @@ class DepthBins:
         return torch.softmax(logits, dim=-1) @ centres
 
 
+    def quantile(self, logits: torch.Tensor, q: float) -> torch.Tensor:
+        """(..., K) logits -> (...) metres: the centre of the first bin at which their softmax's distribution
+        function reaches ``q`` in (0, 1) (small q: the nearest depth the network finds plausible)."""
+        if not 0 < q < 1:
+            raise ValueError(f"a depth quantile must lie in (0, 1), got {q}")
+        first = (torch.softmax(logits, dim=-1).cumsum(-1) < q).sum(-1).clamp(max=len(self) - 1)
+        return torch.as_tensor(self.centres, dtype=logits.dtype, device=logits.device)[first]
+
     def soft_labels(self, depths: torch.Tensor) -> torch.Tensor:
         """(...) metres -> (..., K) target distribution: each depth's weight split between its two nearest bins,
         linearly in d^exponent (the bins' own spacing), so that its expectation is the depth (clipped to

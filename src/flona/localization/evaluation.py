@@ -84,9 +84,15 @@ class _Scene:
     floor_cells: np.ndarray  # (M,) flat indices of valid table cells inside the outer walls
 
 
-def predict_depths(loc: TrainedLocalizer, images: list[np.ndarray], size: int, batch_size: int) -> np.ndarray:
-    """(N, num_columns) float64 metres: the network's column depths of uint8 frames, in eval mode."""
-    out = [loc.model.predict_depths_eval(prepare_images(images[i:i + batch_size], size, square="crop"))
+def predict_depths(loc: TrainedLocalizer, images: list[np.ndarray], size: int, batch_size: int,
+                   quantile: float | None = None) -> np.ndarray:
+    """(N, num_columns) float64 metres: the network's column depths of uint8 frames, in eval mode (the bins'
+    expectation, or their ``quantile``)."""
+    def depths(batch):
+        return loc.model.predict_depths_eval(batch) if quantile is None else \
+            loc.model.depth_quantile_eval(batch, quantile)
+
+    out = [depths(prepare_images(images[i:i + batch_size], size, square="crop"))
            for i in range(0, len(images), batch_size)]
     return torch.cat(out).double().cpu().numpy()
 
@@ -391,7 +397,8 @@ def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
     if loc.depth_map == "traversability":  # an obstacle sensor: no floor-plan matching; scored as a sensor
         from flona.localization.obstacle_evaluation import evaluate_obstacle_sensor
 
-        return evaluate_obstacle_sensor(loc, data["root"], run_dir, split=opts.split,
+        quantile = ((cfg.get("evaluation") or {}).get("obstacles") or {}).get("quantile")
+        return evaluate_obstacle_sensor(loc, data["root"], run_dir, split=opts.split, quantile=quantile,
                                         frames_per_scene=opts.frames_per_scene, batch_size=opts.batch_size,
                                         seed=int(cfg.get("seed", 0)), checkpoint=str(cfg.get("ckpt_path")))
     return evaluate_localizer(cfg.get("ckpt_path"), data["root"], run_dir, split=opts.split,

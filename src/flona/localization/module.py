@@ -144,6 +144,12 @@ class F3LocLocalizer(L.LightningModule):
         with evaluation_mode(self.net, inference=False):
             return self.predict_depth(images.to(self.device))
 
+    def depth_quantile_eval(self, images: torch.Tensor, q: float) -> torch.Tensor:
+        """(B, 3, S, S) -> (B, N) metres: each column's depth at quantile ``q`` of its bin distribution (eval
+        mode, no gradients, mode restored)."""
+        with evaluation_mode(self.net, inference=False):
+            return self.bins.quantile(self.net(images.to(self.device)), q)
+
     def matcher(self, table: RayTable, fov: float | None = None, temperature: float | None = None) -> TableMatcher:
         """A matcher of this model's column depths against ``table`` (``fov`` degrees and likelihood
         ``temperature`` metres, defaults the config's)."""

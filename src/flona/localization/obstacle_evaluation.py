@@ -74,7 +74,7 @@ def _markdown(metrics: dict) -> str:
     def f(v):
         return "-" if v is None else f"{v:.1f}"
 
-    q = s["placement_error_m"]
+    q, readout = s["placement_error_m"], metrics["quantile"]
     q_text = "-" if q["median"] is None else f"{q['median']:+.2f} m [{q['q25']:+.2f}, {q['q75']:+.2f}]"
     rows = [("recall of true sightings", f(s["recall"])),
             *((f"recall, furniture within {k} m", f(v)) for k, v in s["recall_within_m"].items()),
@@ -89,16 +89,18 @@ def _markdown(metrics: dict) -> str:
              f"{metrics['frames']} frames ({metrics['frames_per_scene']} per scene at most), {s['columns']} columns, "
              f"{s['true_sightings']} true sightings, {s['plan_wall_columns']} columns on a floor-plan wall within "
              f"{metrics['seen_range']:g} m. A sighting: nearer than {metrics['seen_range']:g} m and "
-             f"{metrics['plan_margin']:g} m short of the floor plan's wall. Checkpoint: {metrics['checkpoint']}."]
+             f"{metrics['plan_margin']:g} m short of the floor plan's wall. Readout: "
+             f"{'the bins mean' if readout is None else f'quantile {readout:g}'}. Checkpoint: {metrics['checkpoint']}."]
     return "\n".join(lines) + "\n"
 
 
 def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: str | Path, split: str = "test",
                              frames_per_scene: int = 64, seen_range: float | None = None,
-                             plan_margin: float | None = None, batch_size: int = 32, seed: int = 0,
-                             checkpoint: str = "(in memory)") -> dict:
+                             plan_margin: float | None = None, quantile: float | None = None,
+                             batch_size: int = 32, seed: int = 0, checkpoint: str = "(in memory)") -> dict:
     """Score the obstacle sensor ``loc`` on ``split`` scenes of the dataset at ``root`` (module doc); the
-    sighting rule's ``seen_range`` and ``plan_margin`` (metres) default to ``model.inputs``' defaults."""
+    sighting rule's ``seen_range`` and ``plan_margin`` (metres) default to ``model.inputs``' defaults;
+    ``quantile``: the sensor's readout (``evaluation.obstacles.quantile``; None: the bins' expectation)."""
     if loc.depth_map != "traversability":
         raise ValueError(f"{checkpoint}: a localizer trained on {loc.depth_map} depths is no obstacle sensor")
     if int(frames_per_scene) < 1 or int(batch_size) < 1:
@@ -124,7 +126,7 @@ def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: s
         plan = RayCaster(reader.floor_plan(name), frame, reach)
         chosen, _, gt = sample_frames(reader, name, int(frames_per_scene), rng)
         rays = gt[:, 2:3] + angles[None]
-        planar = predict_depths(loc, [reader.frame(name, k, i) for k, i in chosen], size, int(batch_size))
+        planar = predict_depths(loc, [reader.frame(name, k, i) for k, i in chosen], size, int(batch_size), quantile)
         truth = obstacles.cast(gt[:, :2], rays)
         preds.append(planar / np.cos(angles)[None])
         truths.append(truth)
@@ -133,7 +135,7 @@ def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: s
     pred, truth, wall, l1 = (np.concatenate(v) for v in (preds, truths, walls, l1))
     metrics = {"checkpoint": str(checkpoint), "root": str(root), "split": split,
                "scenes": [e.name for e in entries], "frames": int(len(pred)), "frames_per_scene": int(frames_per_scene),
-               "seed": int(seed), "seen_range": seen_range, "plan_margin": plan_margin,
+               "seed": int(seed), "seen_range": seen_range, "plan_margin": plan_margin, "quantile": quantile,
                "depth_l1_m": float(l1.mean()), "depth_l1_in_range_m": float(l1[truth < seen_range].mean()),
                "scores": sensor_scores(pred, truth, wall, seen_range, plan_margin)}
     out_dir = Path(out_dir)
