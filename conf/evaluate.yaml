@@ -42,7 +42,9 @@ evaluation:
     radius: null          # metres: route cells this close to a sighting cost more; null: model.inputs.seen_radius
     #                       (a policy's from its checkpoint: the rule it trained with when data seen_every > 0)
     frames_between: 0     # the sensor also reads this many frames of the waypoints passed since the last plan
-    min_views: 1          # a route cell costs more once the sightings of this many frames covered it
+    min_views: 1          # a route cell costs more once the sightings of this many frames covered it ...
+    pass_weight: 0.0      #   less this many times the frames whose rays passed through it (the free space before
+    #                       what each column saw: an occupancy grid's negative evidence; 0: sightings only)
   num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default: on the
   #                         same 240 pairs 2 gave the SR of 8, 91.7 % [87.5, 94.5], with GT pose and 88.3 [83.7, 91.8]
   #                         vs 86.2 [81.3, 90.0] % at 0.3 m of pose noise, in 0.68 of the time; evaluation_time.py)

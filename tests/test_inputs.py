@@ -379,6 +379,44 @@ def test_sightings_from_frames_between_plans_and_confirmed_by_several_views(two_
         RouteMemory(inputs, sensor=sensor, min_views=0)
 
 
+def test_a_false_sighting_that_later_views_see_through_is_cleared_with_pass_weight(two_rooms):
+    """A sensor that once reports a phantom 1 m ahead and then sees 2.5 m clear through the same place: with
+    pass_weight=1 the later view's free rays cancel the phantom's cells (the route is straight again); with 0
+    the phantom stays. A real box, seen twice, stays marked either way: rays stop at it."""
+    from flona.evaluation.route_memory import OracleObstacles, RouteMemory
+
+    plan, frame = two_rooms
+    inputs = PolicyInputs(RELATIVE, image_size=32)
+    start, goal = np.array([-2.8, -1.0]), np.array([-0.4, -1.0])
+
+    class Scripted:
+        angles = np.radians(np.linspace(20, -20, 9))
+
+        def __init__(self, *readings):
+            self.readings = list(readings)
+
+        def distances(self, observations):
+            return np.stack([np.full(len(self.angles), self.readings.pop(0)) for _ in observations])
+
+    def lateral(memory, *poses):
+        grid = None
+        for i, x in enumerate(poses):
+            (grid,) = memory.route_grids([_observation(plan, frame, np.array([x, -1.0]), 0.0, goal,
+                                                       new_episode=i == 0)])
+        return np.abs(inputs.route("A_0", plan, frame, start, 0.0, goal, grid)[:8, 1] * 2.0).max()
+
+    assert lateral(RouteMemory(inputs, sensor=Scripted(1.0)), -2.8) > 0.2  # the phantom bends the route
+    assert lateral(RouteMemory(inputs, sensor=Scripted(1.0, 2.5), pass_weight=1.0), -2.8, -2.8) < 0.03
+    assert lateral(RouteMemory(inputs, sensor=Scripted(1.0, 2.5)), -2.8, -2.8) > 0.2
+    trav = plan.copy()
+    box = frame.world_to_index(np.array([[-1.6, -1.3], [-1.3, -0.7]]))
+    trav[box[0][0]:box[0][1], box[1][0]:box[1][1]] = 0
+    oracle = OracleObstacles({"A_0": (trav, frame)}, fov=45.0, columns=40, max_range=3.0)
+    assert lateral(RouteMemory(inputs, sensor=oracle, pass_weight=1.0), -2.8, -2.5) > 0.3
+    with pytest.raises(ValueError, match="pass_weight"):
+        RouteMemory(inputs, sensor=oracle, pass_weight=-1.0)
+
+
 def test_perfect_sightings_from_past_poses_and_the_seen_route_map(two_rooms):
     """Training's sightings (rays on the traversability map from past poses): the box is seen, the plan's own
     walls left out; planned on what was seen alone (route_map=seen) the walls count too."""

@@ -51,7 +51,7 @@ def make_agent(cfg: DictConfig, bench=None):
             inputs = to_dataclass(InputConfig, OmegaConf.to_container(cfg.model.inputs, resolve=True), "model.inputs")
         return RouteAgent(inputs, horizon=int(cfg.data.horizon), spacing=float(cfg.model.normalizer.spacing),
                           bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
-                          look_first_view=ev.look_first_view, **_sighting_options(ev.obstacles))
+                          look_first_view=ev.look_first_view, sighting=_sighting_options(ev.obstacles))
     if cfg.agent != "flodiff":
         raise ConfigError(f"agent must be 'flodiff', 'loc_astar' or 'route', got {cfg.agent!r}")
     read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))
@@ -65,13 +65,13 @@ def make_agent(cfg: DictConfig, bench=None):
                         policy_batch_size=int(ev.policy_batch_size),
                         restart_after_turn=bool(ev.restart_context_after_turn),
                         bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
-                        look_first_view=ev.look_first_view, **_sighting_options(ev.obstacles))
+                        look_first_view=ev.look_first_view, sighting=_sighting_options(ev.obstacles))
 
 
 def _sighting_options(obstacles: DictConfig) -> dict:
     """The route memory's sighting settings of ``evaluation.obstacles``."""
     return {"sighting_radius": obstacles.radius, "frames_between": int(obstacles.frames_between),
-            "min_views": int(obstacles.min_views)}
+            "min_views": int(obstacles.min_views), "pass_weight": float(obstacles.pass_weight)}
 
 
 def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:

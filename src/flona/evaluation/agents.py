@@ -136,15 +136,14 @@ class RouteAgent:
 
     def __init__(self, inputs: InputConfig, horizon: int = 32, spacing: float = 0.045, bump_radius: float = 0.0,
                  bump_weight: float = 50.0, sensor: ObstacleSensor | None = None, look_first_view: float | None = None,
-                 sighting_radius: float | None = None, frames_between: int = 0, min_views: int = 1):
+                 sighting: dict | None = None):
         if not inputs.uses_route:
             raise ValueError("RouteAgent needs the route cue: model.inputs.condition=relative, route_points > 0")
         if horizon < 1 or spacing <= 0:
             raise ValueError(f"RouteAgent: horizon >= 1 and spacing > 0 required, got {horizon}, {spacing}")
         self.inputs = PolicyInputs(inputs, image_size=16)
         self.horizon, self.spacing = horizon, spacing
-        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, sighting_radius, frames_between,
-                                  min_views)
+        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, **(sighting or {}))
         self.frames_between = self.memory.frames_between
         self.uses_images = bool(getattr(sensor, "uses_images", False))
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
@@ -183,8 +182,8 @@ class FloDiffAgent:
     With ``restart_after_turn`` the context starts anew after a recovery turn, as the off-path training
     samples start at their turned pose.
 
-    ``bump_radius`` > 0 (bumps) and a ``sensor`` (sightings; ``frames_between`` and ``min_views`` as
-    ``RouteMemory`` takes them) give route-cue policies a ``RouteMemory``.
+    ``bump_radius`` > 0 (bumps) and a ``sensor`` (sightings; ``sighting``: ``RouteMemory``'s keyword
+    options for them) give route-cue policies a ``RouteMemory``.
 
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
     and the policy always runs on batches of exactly ``policy_batch_size`` rows: the plans on observations
@@ -202,7 +201,7 @@ class FloDiffAgent:
                  device: torch.device | str | None = None, policy_batch_size: int = 16,
                  restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0,
                  sensor: ObstacleSensor | None = None, look_first_view: float | None = None,
-                 sighting_radius: float | None = None, frames_between: int = 0, min_views: int = 1):
+                 sighting: dict | None = None):
         if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
@@ -212,8 +211,7 @@ class FloDiffAgent:
         self.restart_after_turn = restart_after_turn
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
-        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, sighting_radius, frames_between,
-                                  min_views)
+        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, **(sighting or {}))
         self.frames_between = self.memory.frames_between
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
         self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames

@@ -13,7 +13,10 @@ only. ``RouteMemory`` remembers, per episode, two kinds of evidence of what else
   reaches it. The sensor reads the current frame and ``frames_between`` frames of the waypoints passed since
   the last plan (``Observation.between``, placed by odometry); a cell costs more once the sightings of
   ``min_views`` frames have covered it (1: at once; more: a sighting must be confirmed from other views,
-  which a network's one-off errors on walls rarely are).
+  which a network's one-off errors on walls rarely are), counting ``pass_weight`` against each frame whose
+  rays passed through the cell (the free space before what a column saw, up to the sighting radius short of
+  it: an occupancy grid's negative evidence, which clears a one-off false sighting that later views see
+  through; 0: sightings only).
 
 Costs, not walls: where there is no other way the route still goes through (a wrong sighting cannot cut the
 goal off). The grid is rebuilt only when a new cell is marked.
@@ -106,20 +109,22 @@ class RouteMemory:
 
     def __init__(self, inputs: PolicyInputs, radius: float = 0.0, weight: float = 50.0,
                  sensor: ObstacleSensor | None = None, sighting_radius: float | None = None, frames_between: int = 0,
-                 min_views: int = 1):
+                 min_views: int = 1, pass_weight: float = 0.0):
         if radius < 0 or weight < 0 or (sighting_radius is not None and sighting_radius < 0):
             raise ValueError("evaluation.bump_radius, evaluation.bump_weight and evaluation.obstacles.radius must be "
                              f">= 0, got {radius}, {weight}, {sighting_radius}")
-        if frames_between < 0 or min_views < 1:
-            raise ValueError("evaluation.obstacles.frames_between must be >= 0 and evaluation.obstacles.min_views "
-                             f">= 1, got {frames_between}, {min_views}")
+        if frames_between < 0 or min_views < 1 or not pass_weight >= 0:
+            raise ValueError("evaluation.obstacles.frames_between and pass_weight must be >= 0 and "
+                             f"evaluation.obstacles.min_views >= 1, got {frames_between}, {pass_weight}, {min_views}")
         self.inputs, self.radius, self.weight, self.sensor = inputs, float(radius), float(weight), sensor
         self.sighting_radius = sighting_radius  # None: the inputs' seen_radius (what a policy trained with)
         self.frames_between = int(frames_between) if sensor is not None else 0
-        self.min_views = int(min_views)
+        self.min_views, self.pass_weight = int(min_views), float(pass_weight)
         self._bumps: dict[int, list[np.ndarray]] = {}
-        self._marks: dict[int, np.ndarray] = {}  # episode -> (n,) penalty per route-grid cell
+        self._marks: dict[int, np.ndarray] = {}  # episode -> (n,) bumps' penalty per route-grid cell
         self._views: dict[int, np.ndarray] = {}  # episode -> (n,) frames whose sightings covered each cell
+        self._passes: dict[int, np.ndarray] = {}  # episode -> (n,) frames whose rays passed through each cell
+        self._costs: dict[int, np.ndarray] = {}  # episode -> (n,) the penalty its route grid was built with
         self._grids: dict[int, RouteGrid] = {}
 
     @property
@@ -140,25 +145,42 @@ class RouteMemory:
         for obs, seen_by in zip(observations, views):
             base = self.inputs.route_grid(obs.scene, obs.floor_plan, obs.map_frame)
             marks = self._marks.setdefault(obs.key, np.zeros(len(base.cells)))
-            new = np.zeros_like(marks)
             bump = bump_position(obs, c.route_radius) if self.radius > 0 else None
             if bump is not None:
                 self._bumps.setdefault(obs.key, []).append(bump)
-                new = np.where(base.cells_near(bump[None], self.radius), self.weight, new)
+                marks[base.cells_near(bump[None], self.radius)] = self.weight
+            cost = marks
             if sightings is not None:
                 counts = self._views.setdefault(obs.key, np.zeros(len(base.cells), np.int32))
+                passes = self._passes.setdefault(obs.key, np.zeros(len(base.cells), np.int32))
                 for view in seen_by:
+                    distances = next(sightings)
                     points = self.inputs.sightings(obs.scene, obs.floor_plan, obs.map_frame,
                                                    np.array([[*view.position, view.yaw]]), self.sensor.angles,
-                                                   next(sightings)[None])
+                                                   distances[None])
                     counts += self.inputs.sighting_penalty(obs.scene, obs.floor_plan, obs.map_frame, points,
                                                            self.sighting_radius) > 0
-                new = np.maximum(new, np.where(counts >= self.min_views, c.seen_weight, 0.0))
-            if (new > marks).any():
-                np.maximum(marks, new, out=marks)
-                self._grids[obs.key] = base.with_penalty(marks)
+                    if self.pass_weight > 0:
+                        passes[self._passed_cells(base, view, distances)] += 1
+                seen = counts - self.pass_weight * passes >= self.min_views
+                cost = np.maximum(marks, np.where(seen, c.seen_weight, 0.0))
+            last = self._costs.get(obs.key)
+            if (cost.any() if last is None else not np.array_equal(cost, last)):
+                self._costs[obs.key] = cost.copy()
+                self._grids[obs.key] = base.with_penalty(cost)
             grids.append(self._grids.get(obs.key))
         return grids
+
+    def _passed_cells(self, grid: RouteGrid, view: Observation, distances: np.ndarray) -> np.ndarray:
+        """Indices of ``grid``'s cells that the rays of ``view``'s columns pass through before what they saw
+        ((N,) ``distances``, metres), up to the sighting radius short of it and within ``seen_range``."""
+        radius = self.inputs.cfg.seen_radius if self.sighting_radius is None else self.sighting_radius
+        reach = np.minimum(np.asarray(distances, float) - radius, self.inputs.cfg.seen_range)  # (N,)
+        steps = np.arange(0.0, max(float(reach.max()), 0.0), grid.grid.cell)  # (S,)
+        rays = view.yaw + self.sensor.angles
+        points = view.position + steps[None, :, None] * np.stack([np.cos(rays), np.sin(rays)], -1)[:, None]
+        cells = grid.cell_indices(points[steps[None] < reach[:, None]])
+        return np.unique(cells[cells >= 0])
 
     def _views_of(self, obs: Observation) -> list[Observation]:
         """The frames the sensor reads for ``obs``: the last ``frames_between`` of ``obs.between``, then its own."""
@@ -173,5 +195,5 @@ class RouteMemory:
         return self._bumps.get(key, [])
 
     def forget(self, key: int) -> None:
-        for store in (self._bumps, self._marks, self._views, self._grids):
+        for store in (self._bumps, self._marks, self._views, self._passes, self._costs, self._grids):
             store.pop(key, None)
