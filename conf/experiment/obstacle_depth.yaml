@@ -17,5 +17,5 @@ data:
   frames_per_epoch: 8000
   augment: true
 trainer:
-  max_epochs: 6
+  max_epochs: 12             # chosen on the validation scenes: false sightings on plan walls 8.3 % against 13.7 at 6
   check_val_every_n_epoch: 3
