@@ -38,6 +38,14 @@ CONDITIONS = ("absolute", "relative")
 ROUTE_MAPS = ("floor_plan", "seen")
 
 
+def sighting_mask(distances: np.ndarray, walls: np.ndarray | None, seen_range: float,
+                  plan_margin: float) -> np.ndarray:
+    """Bool, the shape of ``distances`` (metres along rays): the rays that give a sighting, nearer than
+    ``seen_range`` and, given the floor plan's ``walls`` along the same rays, ``plan_margin`` short of them."""
+    keep = distances < seen_range
+    return keep if walls is None else keep & (distances < walls - plan_margin)
+
+
 @dataclass(frozen=True)
 class InputConfig:
     condition: str = "absolute"  # absolute (paper: world pose and goal) | relative (robot-frame goal + route)
@@ -129,10 +137,9 @@ class PolicyInputs:
         c = self.cfg
         poses, d = np.asarray(poses, np.float64).reshape(-1, 3), np.asarray(distances, np.float64)
         rays = poses[:, 2:3] + np.asarray(angles, np.float64)[None]
-        keep = d < c.seen_range
-        if c.route_map == "floor_plan":
-            walls = self._caster(scene, "floor_plan", plan, frame).cast(poses[:, :2], rays)
-            keep &= d < walls - c.plan_margin
+        walls = self._caster(scene, "floor_plan", plan, frame).cast(poses[:, :2], rays) \
+            if c.route_map == "floor_plan" else None
+        keep = sighting_mask(d, walls, c.seen_range, c.plan_margin)
         points = poses[:, None, :2] + d[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
         return points[keep]
 

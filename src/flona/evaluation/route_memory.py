@@ -19,7 +19,7 @@ only. ``RouteMemory`` remembers, per episode, two kinds of evidence of what else
   through; 0: sightings only).
 
 Costs, not walls: where there is no other way the route still goes through (a wrong sighting cannot cut the
-goal off). The grid is rebuilt only when a new cell is marked.
+goal off). The grid is rebuilt only when a cell's cost changes.
 """
 
 from __future__ import annotations
@@ -87,9 +87,7 @@ class NetworkObstacles:
         from flona.data.transforms import prepare_image
 
         frames = np.stack([prepare_image(o.image, self.image_size, square="crop") for o in observations])
-        images, model = torch.from_numpy(frames), self.trained.model
-        depth = model.predict_depths_eval(images) if self.quantile is None else \
-            model.depth_quantile_eval(images, self.quantile)
+        depth = self.trained.model.column_depths_eval(torch.from_numpy(frames), self.quantile)
         return depth.float().cpu().numpy() / np.cos(self.angles)[None]
 
 

@@ -40,7 +40,6 @@ class DepthBins:
         centres = torch.as_tensor(self.centres, dtype=logits.dtype, device=logits.device)
         return torch.softmax(logits, dim=-1) @ centres
 
-
     def quantile(self, logits: torch.Tensor, q: float) -> torch.Tensor:
         """(..., K) logits -> (...) metres: the centre of the first bin at which their softmax's distribution
         function reaches ``q`` in (0, 1) (small q: the nearest depth the network finds plausible)."""

@@ -88,11 +88,7 @@ def predict_depths(loc: TrainedLocalizer, images: list[np.ndarray], size: int, b
                    quantile: float | None = None) -> np.ndarray:
     """(N, num_columns) float64 metres: the network's column depths of uint8 frames, in eval mode (the bins'
     expectation, or their ``quantile``)."""
-    def depths(batch):
-        return loc.model.predict_depths_eval(batch) if quantile is None else \
-            loc.model.depth_quantile_eval(batch, quantile)
-
-    out = [depths(prepare_images(images[i:i + batch_size], size, square="crop"))
+    out = [loc.model.column_depths_eval(prepare_images(images[i:i + batch_size], size, square="crop"), quantile)
            for i in range(0, len(images), batch_size)]
     return torch.cat(out).double().cpu().numpy()
 
@@ -299,7 +295,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
                        fov: float | None = None, image_size: int | None = None,
                        cache_dir: str | Path | None = None, table: TableSpec | None = None,
                        temperature: float | None = None, batch_size: int = 32, device: str = "cpu",
-                       seed: int = 0) -> dict:
+                       seed: int = 0, checkpoint: str = "(in memory)") -> dict:
     """Evaluate the localizer checkpoint ``ckpt_path`` (or a ``TrainedLocalizer`` already loaded) on the
     ``split`` scenes of the dataset at ``root``; writes the outputs (module docstring) to ``out_dir`` and
     returns the metrics dict.
@@ -310,7 +306,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     input side (default: the checkpoint's training size); ``cache_dir``: ray-table cache; ``table``: table
     settings (default: the checkpoint's training data's); ``temperature``: the filter's likelihood lambda
     (metres, default the checkpoint's; single-frame argmax poses do not depend on it); ``seed`` fixes the
-    frames, the random poses and the sequences.
+    frames, the random poses and the sequences; ``checkpoint``: the name the outputs give a loaded localizer.
     """
     for name, value in (("frames_per_scene", frames_per_scene), ("sequence_length", sequence_length),
                         ("num_sequences", num_sequences), ("sequence_stride", sequence_stride),
@@ -322,7 +318,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     if len(motion_std) != 2 or not all(float(v) > 0 for v in motion_std):
         raise ValueError(f"motion_std must be two positive numbers [metres, radians], got {motion_std}")
     if isinstance(ckpt_path, TrainedLocalizer):
-        loc, ckpt_path = ckpt_path, "(in memory)"
+        loc, ckpt_path = ckpt_path, checkpoint
         loc.model.to(device).eval()
     else:
         loc = load_localizer(ckpt_path, device, key="ckpt_path")
@@ -401,7 +397,7 @@ def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
         return evaluate_obstacle_sensor(loc, data["root"], run_dir, split=opts.split, quantile=quantile,
                                         frames_per_scene=opts.frames_per_scene, batch_size=opts.batch_size,
                                         seed=int(cfg.get("seed", 0)), checkpoint=str(cfg.get("ckpt_path")))
-    return evaluate_localizer(cfg.get("ckpt_path"), data["root"], run_dir, split=opts.split,
+    return evaluate_localizer(loc, data["root"], run_dir, split=opts.split, checkpoint=str(cfg.get("ckpt_path")),
                               frames_per_scene=opts.frames_per_scene, sequence_length=opts.sequence_length,
                               num_sequences=opts.num_sequences, sequence_stride=opts.sequence_stride,
                               fuse_frames=opts.fuse_frames, fuse_spacing=opts.fuse_spacing,

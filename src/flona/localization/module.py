@@ -144,11 +144,13 @@ class F3LocLocalizer(L.LightningModule):
         with evaluation_mode(self.net, inference=False):
             return self.predict_depth(images.to(self.device))
 
-    def depth_quantile_eval(self, images: torch.Tensor, q: float) -> torch.Tensor:
-        """(B, 3, S, S) -> (B, N) metres: each column's depth at quantile ``q`` of its bin distribution (eval
-        mode, no gradients, mode restored)."""
+    def column_depths_eval(self, images: torch.Tensor, quantile: float | None = None) -> torch.Tensor:
+        """(B, 3, S, S) -> (B, N) metres: ``predict_depths_eval``, or with ``quantile`` each column's depth at
+        that quantile of its bin distribution (eval mode, no gradients, mode restored)."""
+        if quantile is None:
+            return self.predict_depths_eval(images)
         with evaluation_mode(self.net, inference=False):
-            return self.bins.quantile(self.net(images.to(self.device)), q)
+            return self.bins.quantile(self.net(images.to(self.device)), quantile)
 
     def matcher(self, table: RayTable, fov: float | None = None, temperature: float | None = None) -> TableMatcher:
         """A matcher of this model's column depths against ``table`` (``fov`` degrees and likelihood

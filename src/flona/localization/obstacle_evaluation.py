@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flona.data.inputs import InputConfig
+from flona.data.inputs import InputConfig, sighting_mask
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.io import atomic_write_json, atomic_write_text
 from flona.localization.checkpoint import TrainedLocalizer
@@ -34,21 +34,14 @@ RANGE_BANDS = (1.0, 2.0, 3.0)  # metres: recall of true sightings nearer than ea
 PLACEMENT_TOLERANCES = (0.25, 0.5)  # metres along the ray
 
 
-def sighting_columns(distances: np.ndarray, walls: np.ndarray, seen_range: float, plan_margin: float) -> np.ndarray:
-    """(P, N) bool: columns whose ``distances`` (metres along the ray) give a sighting against the floor
-    plan's ``walls`` (metres along the same rays): nearer than ``seen_range`` and ``plan_margin`` short of the
-    wall (``PolicyInputs.sightings``' rule)."""
-    return (distances < seen_range) & (distances < walls - plan_margin)
-
-
 def sensor_scores(pred: np.ndarray, truth: np.ndarray, walls: np.ndarray, seen_range: float,
                   plan_margin: float) -> dict:
     """Per-column scores (module doc) of (P, N) predicted and true obstacle distances and floor-plan wall
     distances, metres along the rays. Shares in %; None where a share has no columns."""
     if not pred.shape == truth.shape == walls.shape:
         raise ValueError(f"predicted {pred.shape}, true {truth.shape} and wall {walls.shape} distances differ")
-    said = sighting_columns(pred, walls, seen_range, plan_margin)
-    real = sighting_columns(truth, walls, seen_range, plan_margin)
+    said = sighting_mask(pred, walls, seen_range, plan_margin)
+    real = sighting_mask(truth, walls, seen_range, plan_margin)
     plan_wall = ~real & (walls < seen_range)
 
     def share(hit: np.ndarray, of: np.ndarray) -> float | None:
