@@ -170,6 +170,13 @@ def test_val_scenes_come_after_and_leave_the_others_as_they_were():
         plan_world(world_cfg(["world.val_scenes=-1"]), 0)
 
 
+def test_the_wide_camera_preset_sees_the_same_scenes():
+    """world=small_fov90 differs from the default in its camera only: same scenes, seeds and splits."""
+    wide = compose("generate", ["world=small_fov90"]).world
+    assert wide.camera.fov == 90.0 and wide.name == "small_fov90"
+    assert plan_world(wide, 0) == plan_world(compose("generate", ["world=small"]).world, 0)
+
+
 def test_refuses_to_mix_worlds(micro_world, tmp_path):
     with pytest.raises(ValueError, match="other parameters"):
         generate_world(micro_world, world_cfg(["world.camera.resolution=40"]), seed=0, show_progress=False)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import warnings
@@ -100,6 +101,7 @@ def ensure_world(cfg: DictConfig) -> FloNaDataset:
         raise DatasetError(f"data.root={root} is a file, not a folder: it names the dataset folder (scenes_<N>/, "
                            "trav_maps/), or a folder to generate the default world in")
     _check_world_complete(root)
+    _check_camera(root, cfg)
     try:
         return FloNaDataset(root)
     except DatasetError:  # generate_world refuses a folder that holds something other than a world
@@ -107,6 +109,22 @@ def ensure_world(cfg: DictConfig) -> FloNaDataset:
         gen = cfg.get("generate", {})
         generate_world(root, cfg.world, seed=gen.get("seed", 0), workers=gen.get("workers", 2))
     return FloNaDataset(root)
+
+
+def _check_camera(root: Path, cfg: DictConfig) -> None:
+    """A generated world rendered with another camera than ``world.camera`` is refused: the localizer's rays and
+    the obstacle sensor's columns take their angles from ``world.camera.fov``, and the run would mix the two."""
+    from flona.data import layout as L
+
+    world_file = root / L.WORLD_FILE
+    if not world_file.is_file():  # the released data: the camera comes from the reader
+        return
+    found = (json.loads(world_file.read_text()).get("world") or {}).get("camera", {}).get("fov")
+    wanted = OmegaConf.select(cfg, "world.camera.fov")
+    if found is not None and wanted is not None and abs(float(found) - float(wanted)) > 1e-6:
+        raise ConfigError(f"data.root={root} holds a world rendered with a {float(found):g} deg camera ({world_file}), "
+                          f"but world.camera.fov is {float(wanted):g}: pass the world it was made with (world=<preset> "
+                          f"or world.camera.fov={float(found):g}), or another data.root")
 
 
 def _check_world_complete(root: Path) -> None:
