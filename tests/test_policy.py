@@ -85,6 +85,22 @@ def test_sampling_counts_the_values_held_at_the_clip():
     assert 0.0 <= policy.clamped_share <= 1.0
 
 
+def test_the_deviation_weight_counts_samples_that_leave_the_prior_more():
+    """model.loss_weights.deviation: the diffusion loss is a mean weighted by 1 + w x each expert chunk's largest
+    distance from the prior; the logged diffusion_loss stays the plain mean."""
+    kw = dict(inputs=dict(condition="relative"), action_prior="route")
+    plain, weighted = tiny_policy(**kw), tiny_policy(**kw, loss_weights=dict(deviation=10.0))
+    weighted.load_state_dict(plain.state_dict())
+    batch = make_batch()
+    batch["waypoints"][0] += torch.linspace(0, 1, H)[:, None]  # one chunk far off the route, the others near it
+    loss_p, info_p = plain(batch, generator=seeded())
+    loss_w, info_w = weighted(batch, generator=seeded())
+    assert torch.allclose(info_p["diffusion_loss"], info_w["diffusion_loss"])
+    assert not torch.allclose(loss_p, loss_w)
+    with pytest.raises(ValueError, match="model.loss_weights.deviation"):
+        tiny_policy(action_prior="none", loss_weights=dict(deviation=1.0))
+
+
 def test_normalizer_rejects_bad_input():
     with pytest.raises(ValueError, match="high > low"):
         ActionNormalizer(low=[1, 1], high=[0, 2])
@@ -354,7 +370,7 @@ def test_model_configs_compose_and_instantiate(name, variant):
                                                    "model.encoder.name=test_efficientnet"])
     policy = instantiate(cfg.model)
     assert isinstance(policy, FloDiffPolicy) and policy.variant == variant
-    assert policy.hparams["loss_weights"] == {"diffusion": 1.0, "distance": 0.001, "pose": 0.005}
+    assert policy.hparams["loss_weights"] == {"diffusion": 1.0, "distance": 0.001, "pose": 0.005, "deviation": 0.0}
     loss, _ = policy(make_batch(2) | {"waypoints": torch.zeros(2, 32, 2)})
     assert torch.isfinite(loss)
 

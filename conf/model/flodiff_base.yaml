@@ -72,6 +72,8 @@ loss_weights:
   diffusion: 1.0         # authors' code: 0.999
   distance: 0.001
   pose: 0.005            # naive only
+  deviation: 0.0         # a sample's diffusion loss weighs 1 + this x its expert's largest distance (metres) from
+  #                        the prior (the route cue), so that the few samples that go round furniture count more
 optimizer:
   lr: 3.0e-4             # paper: 1e-4
   weight_decay: 0.01

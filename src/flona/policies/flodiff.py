@@ -96,6 +96,9 @@ class FloDiffPolicy(L.LightningModule):
         self._check_action_prior()
         self.diffusion_cfg: DiffusionConfig = cfg["diffusion"]
         self.weights: LossWeights = cfg["loss_weights"]
+        if self.weights.deviation < 0 or (self.weights.deviation and action_prior == "none"):
+            raise ValueError(f"model.loss_weights.deviation must be >= 0 and needs a prior to deviate from "
+                             f"(model.action_prior route or goal), got {self.weights.deviation} with {action_prior!r}")
         self.optimizer_cfg: OptimizerConfig = cfg["optimizer"]
         self.lr_scheduler_cfg: LRSchedulerConfig = cfg["lr_scheduler"]
         self.ema_cfg: EMAConfig = cfg["ema"]
@@ -263,11 +266,16 @@ class FloDiffPolicy(L.LightningModule):
             steps = torch.randint(0, self.diffusion_cfg.num_train_timesteps, (b,), generator=generator)
             steps = steps.to(actions.device)
         noisy = self.diffusion.noise.add_noise(actions, noise, steps)
-        diffusion = F.mse_loss(net.unet(noisy, steps, enc.cond), noise)
+        w = self.weights
+        per_sample = F.mse_loss(net.unet(noisy, steps, enc.cond), noise, reduction="none").mean(dim=(1, 2))  # (B,)
+        diffusion = per_sample.mean()
+        weighted = diffusion
+        if w.deviation:  # a weighted mean: the loss keeps its scale
+            weight = 1.0 + w.deviation * (batch["waypoints"] - prior).norm(dim=-1).amax(dim=1)  # (B,)
+            weighted = (weight * per_sample).sum() / weight.sum()
         predicted_distance = net.distance_head(enc.cond).squeeze(-1)
         distance = F.mse_loss(predicted_distance, batch["distance"])
-        w = self.weights
-        loss = w.diffusion * diffusion + w.distance * distance
+        loss = w.diffusion * weighted + w.distance * distance
         info = {"diffusion_loss": diffusion.detach(), "distance_loss": distance.detach(),
                 "clamped_share": self.normalizer.clamped_share(actions).detach(),
                 "distance_error": (predicted_distance - batch["distance"]).abs().mean().detach()}

@@ -79,6 +79,8 @@ class LossWeights:
     diffusion: float = 1.0       # the authors' code: 0.999
     distance: float = 0.001
     pose: float = 0.005          # naive only
+    deviation: float = 0.0       # each sample's diffusion loss weighs 1 + this x the largest distance (metres) of its
+    #                              expert chunk from the prior (the route cue: avoidance samples count more); 0: plain mean
 
 
 @dataclass
