@@ -117,9 +117,13 @@ def _check_camera(root: Path, cfg: DictConfig) -> None:
     from flona.data import layout as L
 
     world_file = root / L.WORLD_FILE
-    if not world_file.is_file():  # the released data: the camera comes from the reader
+    try:  # the released data has none; an unreadable one is left to the reader, as world_progress does
+        record = json.loads(world_file.read_text())
+    except (OSError, ValueError):
         return
-    found = (json.loads(world_file.read_text()).get("world") or {}).get("camera", {}).get("fov")
+    found = record
+    for key in ("world", "camera", "fov"):
+        found = found.get(key) if isinstance(found, dict) else None
     wanted = OmegaConf.select(cfg, "world.camera.fov")
     if found is not None and wanted is not None and abs(float(found) - float(wanted)) > 1e-6:
         raise ConfigError(f"data.root={root} holds a world rendered with a {float(found):g} deg camera ({world_file}), "
