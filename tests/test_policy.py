@@ -99,6 +99,9 @@ def test_the_deviation_weight_counts_samples_that_leave_the_prior_more():
     assert not torch.allclose(loss_p, loss_w)
     with pytest.raises(ValueError, match="model.loss_weights.deviation"):
         tiny_policy(action_prior="none", loss_weights=dict(deviation=1.0))
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="model.loss_weights.deviation must be a finite number"):
+            tiny_policy(**kw, loss_weights=dict(deviation=bad))
 
 
 def test_normalizer_rejects_bad_input():

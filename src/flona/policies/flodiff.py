@@ -1,16 +1,6 @@
 """FloDiff: the floor-plan conditioned diffusion policy (Naive-FloDiff, Loc-FloDiff, Loc-Diff by ``variant``).
 
-Batch contract (B = batch, C = context_size, S = image_size, H = horizon, R = route points), as built by
-``flona.data.inputs.PolicyInputs`` for training and rollouts alike:
-  obs_images (B, C+1, 3, S, S) normalised frames, oldest first; floor_plan (B, 3, S, S);
-  position (B, 2) world metres; yaw (B,) rad; heading_point (B, 2) world metres; goal (B, 2) world metres;
-  goal_vector (B, 3) and route (B, R, 2) robot-frame, scaled to about 1 (``inputs.condition=relative``);
-  waypoints (B, H, 2) robot-frame metres (training / validation); distance (B,) label units (frames).
-Inference (``predict_action_chunk``) also takes the images' encodings instead of the images, so that a
-closed loop encodes each frame once while it stays in the context window and the floor plan once per scene:
-  obs_tokens (B, C+1, d_model) from ``encode_frames`` (in place of obs_images);
-  plan_token (B, d_model) from ``encode_floor_plan`` (in place of floor_plan; needed with obs_tokens when
-  the token depends on the current frame, ``floor_plan_input=rgb_and_plan``).
+The batch it reads (images or their tokens, pose, goal, route cue; shapes and units): ``policies.batch``.
 Conditioning (``inputs.condition``): ``absolute`` (the paper) puts [position, goal, heading point] in
 ``pose_scale`` units into c_t; ``relative`` puts the goal in the robot frame and the floor-plan route ahead.
 Variants: ``naive`` predicts its pose with f_p and conditions on that prediction (absolute only); ``loc``
@@ -37,9 +27,11 @@ from flona.config import to_dataclass
 from flona.data.inputs import InputConfig
 from flona.lr_schedules import check_lr_schedule, with_lr_schedule
 from flona.networks.modes import evaluation_mode
+from flona.policies.batch import batch_shapes, checked_batch
+from flona.policies.ema import update_ema
 from flona.policies.network import Encoded, FloDiffNet
 from flona.policies.normalizer import ActionNormalizer
-from flona.policies.priors import (PRIORS, rotate, route_reference, straight_ahead_reference,
+from flona.policies.priors import (check_action_prior, rotate, route_reference, straight_ahead_reference,
                                  straight_line_reference)
 from flona.policies.sampling import Diffusion
 from flona.policies.settings import (DiffusionConfig, EMAConfig, EncoderConfig, FusionConfig, HeadsConfig,
@@ -93,12 +85,14 @@ class FloDiffPolicy(L.LightningModule):
             raise ValueError(f"model.normalizer.fit_quantile must be in [0, 0.5), "
                              f"got {self.normalizer_cfg.fit_quantile}")
         self.action_prior = action_prior
-        self._check_action_prior()
+        c = self.inputs_cfg
+        check_action_prior(action_prior, variant, self.uses_route_cue, c.route_points * c.route_spacing,
+                           horizon * self.normalizer_cfg.spacing)
         self.diffusion_cfg: DiffusionConfig = cfg["diffusion"]
         self.weights: LossWeights = cfg["loss_weights"]
-        if self.weights.deviation < 0 or (self.weights.deviation and action_prior == "none"):
-            raise ValueError(f"model.loss_weights.deviation must be >= 0 and needs a prior to deviate from "
-                             f"(model.action_prior route or goal), got {self.weights.deviation} with {action_prior!r}")
+        if self.weights.deviation and action_prior == "none":
+            raise ValueError(f"model.loss_weights.deviation={self.weights.deviation} needs a prior to deviate from "
+                             f"(model.action_prior route or goal), got {action_prior!r}")
         self.optimizer_cfg: OptimizerConfig = cfg["optimizer"]
         self.lr_scheduler_cfg: LRSchedulerConfig = cfg["lr_scheduler"]
         self.ema_cfg: EMAConfig = cfg["ema"]
@@ -130,25 +124,11 @@ class FloDiffPolicy(L.LightningModule):
     # ---------------------------------------------------------------- inputs
 
     def _prepare(self, batch: dict, keys: list[str]) -> dict:
-        """The ``keys`` of ``batch`` as float32, after checking their shapes and values (one device sync)."""
-        for key in keys:
-            if key not in batch:
-                raise ValueError(f"batch lacks {key!r} (has {sorted(batch)})")
-        b = batch[keys[0]].shape[0]
-        s, t, h, d = self.image_size, self.context_size + 1, self.horizon, self.hparams.d_model
-        shapes = {"obs_images": (b, t, 3, s, s), "floor_plan": (b, 3, s, s), "obs_tokens": (b, t, d),
-                  "plan_token": (b, d), "position": (b, 2), "yaw": (b,),
-                  "heading_point": (b, 2), "goal": (b, 2), "waypoints": (b, h, 2), "distance": (b,),
-                  "goal_vector": (b, 3), "route": (b, self.inputs_cfg.route_points, 2)}
-        for key in keys:
-            if tuple(batch[key].shape) != shapes[key]:
-                raise ValueError(f"batch[{key!r}] must have shape {shapes[key]}, got {tuple(batch[key].shape)}")
-        out = {key: batch[key].float() for key in keys}
-        finite = torch.stack([torch.isfinite(out[key]).all() for key in keys])
-        if not bool(finite.all()):
-            bad = [key for key, ok in zip(keys, finite.tolist()) if not ok]
-            raise ValueError(f"batch {bad} hold NaN or infinite values")
-        return out
+        """The ``keys`` of ``batch`` as float32, after checking their shapes and values (``policies.batch``)."""
+        b = batch[keys[0]].shape[0] if keys[0] in batch else 0
+        shapes = batch_shapes(b, self.context_size, self.image_size, self.horizon, self.hparams.d_model,
+                              self.inputs_cfg.route_points)
+        return checked_batch(batch, keys, shapes)
 
     @property
     def uses_route_cue(self) -> bool:
@@ -210,22 +190,6 @@ class FloDiffPolicy(L.LightningModule):
         if self.variant != "naive":
             given_pose = torch.cat([batch["position"], batch["heading_point"]], dim=1) / self.pose_scale
         return net.encode(tokens, plan_token, batch["goal"] / self.pose_scale, given_pose)
-
-    def _check_action_prior(self) -> None:
-        if self.action_prior not in PRIORS:
-            raise ValueError(f"model.action_prior must be one of {PRIORS}, got {self.action_prior!r}")
-        if self.action_prior != "none" and self.variant == "naive":
-            raise ValueError("model.action_prior: the naive variant has no given pose to place a prior at; use none")
-        if self.action_prior == "route":
-            c = self.inputs_cfg
-            if not self.uses_route_cue:
-                raise ValueError("model.action_prior=route needs the route cue (model.inputs.condition=relative, "
-                                 "route_points > 0), which loc_diff masks unless it is planned on what the camera "
-                                 "saw (model.inputs.route_map=seen); use goal or none")
-            if c.route_points * c.route_spacing < self.horizon * self.normalizer_cfg.spacing:
-                raise ValueError(f"model.action_prior=route: the route cue (route_points * route_spacing = "
-                                 f"{c.route_points * c.route_spacing:g} m) must reach as far as the horizon "
-                                 f"(horizon * normalizer.spacing = {self.horizon * self.normalizer_cfg.spacing:g} m)")
 
     def prior(self, batch: dict) -> torch.Tensor | None:
         """(B, H, 2) robot-frame metres the policy refines (``model.action_prior``), None for none."""
@@ -313,15 +277,8 @@ class FloDiffPolicy(L.LightningModule):
         return loss
 
     def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
-        if self.ema_net is None:
-            return
-        c = self.ema_cfg
-        decay = min(c.max_decay, 1.0 - (1.0 + self.global_step / c.inv_gamma) ** -c.power)
-        with torch.no_grad():
-            ema, live = list(self.ema_net.parameters()), list(self.net.parameters())
-            torch._foreach_lerp_(ema, live, 1.0 - decay)
-            for e, b in zip(self.ema_net.buffers(), self.net.buffers()):
-                e.copy_(b)
+        if self.ema_net is not None:
+            update_ema(self.ema_net, self.net, self.ema_cfg, self.global_step)
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         batch = self._prepare(batch, self._input_keys(training=True))

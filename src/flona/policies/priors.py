@@ -62,3 +62,24 @@ def route_reference(route: torch.Tensor, extent: float, horizon: int, spacing: f
     by ``extent`` = R * route_spacing metres."""
     points = route * extent
     return along_polyline(torch.cat([points.new_zeros(points.shape[0], 1, 2), points], dim=1), horizon, spacing)
+
+
+def check_action_prior(prior: str, variant: str, uses_route_cue: bool, route_extent: float,
+                       chunk_extent: float) -> None:
+    """Raise a ValueError naming ``model.action_prior`` unless ``prior`` suits the policy: a known name, a given
+    pose to place it at (not ``naive``), and for ``route`` a route cue (``uses_route_cue``) whose
+    ``route_extent`` (metres, route_points x route_spacing) reaches the chunk's ``chunk_extent`` (metres)."""
+    if prior not in PRIORS:
+        raise ValueError(f"model.action_prior must be one of {PRIORS}, got {prior!r}")
+    if prior != "none" and variant == "naive":
+        raise ValueError("model.action_prior: the naive variant has no given pose to place a prior at; use none")
+    if prior != "route":
+        return
+    if not uses_route_cue:
+        raise ValueError("model.action_prior=route needs the route cue (model.inputs.condition=relative, "
+                         "route_points > 0), which loc_diff masks unless it is planned on what the camera "
+                         "saw (model.inputs.route_map=seen); use goal or none")
+    if route_extent < chunk_extent:
+        raise ValueError(f"model.action_prior=route: the route cue (route_points * route_spacing = "
+                         f"{route_extent:g} m) must reach as far as the horizon "
+                         f"(horizon * normalizer.spacing = {chunk_extent:g} m)")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 @dataclass
@@ -81,6 +82,10 @@ class LossWeights:
     pose: float = 0.005          # naive only
     deviation: float = 0.0       # each sample's diffusion loss weighs 1 + this x the largest distance (metres) of its
     #                              expert chunk from the prior (the route cue: avoidance samples count more); 0: plain mean
+
+    def __post_init__(self):
+        if not math.isfinite(self.deviation) or self.deviation < 0:
+            raise ValueError(f"model.loss_weights.deviation must be a finite number >= 0, got {self.deviation}")
 
 
 @dataclass
