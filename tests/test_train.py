@@ -12,7 +12,7 @@ from flona.config import compose
 from flona.train import train
 
 EXPERIMENTS = ["naive", "loc_gt", "loc_gt_paper", "loc_noisy", "loc_f3", "loc_diff_gt", "f3loc", "loc_astar_gt",
-               "loc_astar_f3", "route_gt"]
+               "loc_astar_f3", "route_gt", "loc_diff_seen_gt"]
 
 # A model small enough to train in seconds on the micro world.
 TINY_MODEL = ["model.encoder.name=test_efficientnet", "model.d_model=64", "model.fusion.num_layers=1",
@@ -43,6 +43,15 @@ def test_recipes_sample_as_documented():
 def test_fast_dev_run(micro_world, tmp_path):
     metrics = train(tiny_train_cfg(tmp_path, micro_world, "+debug=fast_dev_run"))
     assert {"val/ade", "val/fde", "val/straight_ade", "val/diffusion_loss"} <= set(metrics)
+
+
+def test_loc_diff_trains_on_the_route_over_what_was_seen(micro_world, tmp_path):
+    """loc_diff_seen_gt: the floor plan masked, the route cue planned on a perfect sensor's sightings."""
+    cfg = compose("train", ["+experiment=loc_diff_seen_gt", *TINY_MODEL, f"data.root={micro_world}",
+                            f"run_dir={tmp_path}", "+debug=fast_dev_run"])
+    assert (cfg.model.variant, cfg.model.action_prior, cfg.model.inputs.route_map) == ("loc_diff", "route", "seen")
+    metrics = train(cfg)
+    assert {"val/ade", "val/route_ade"} <= set(metrics)
 
 
 def test_nothing_to_train_is_said_clearly(tmp_path):

@@ -1,0 +1,18 @@
+# @package _global_
+# Loc-Diff with a route cue planned on what the camera saw alone: the floor plan stays masked (its token and
+# its walls), and the cue goes from the pose to the goal over a map that is free wherever nothing was seen.
+# Training: the sightings a perfect sensor makes from every 16th past frame of the episode (the rollout's
+# re-plans). Rollouts: the obstacle sensor's (evaluation.obstacles.sensor=network
+# evaluation.obstacles.checkpoint=<obstacle_depth run>/checkpoints/last.ckpt); without one the cue is the
+# straight line to the goal.
+defaults:
+  - override /model: loc_diff
+  - override /pose: gt
+experiment: loc_diff_seen_gt
+task: policy
+agent: flodiff
+model:
+  action_prior: route      # the residual to the seen-map route cue
+  inputs:
+    route_map: seen
+    seen_every: 16
