@@ -4,7 +4,8 @@
 # Training: the sightings a perfect sensor makes from every 16th past frame of the episode (the rollout's
 # re-plans). Rollouts: the obstacle sensor's (evaluation.obstacles.sensor=network
 # evaluation.obstacles.checkpoint=<obstacle_depth run>/checkpoints/last.ckpt); without one the cue is the
-# straight line to the goal.
+# straight line to the goal. On the 90 deg world's validation scenes the sensor's rule that worked best for
+# this cue was evaluation.obstacles.quantile=0.75 radius=0.4 look_first_view=90 (docs/evaluation.md).
 defaults:
   - override /model: loc_diff
   - override /pose: gt
