@@ -127,6 +127,21 @@ def test_the_command_line_shows_one_error_line(world, tmp_path):
     assert C.snapshot(world.root) == before
 
 
+
+def test_a_reader_that_stops_early_ends_the_command_quietly():
+    """`python -m flona.report ... | head`: the closed pipe ends the command with status 1 and no traceback."""
+    script = ("from flona.errors import entry_point\n"
+              "entry_point(lambda: [print('row', i) for i in range(200000)])()\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    assert proc.stdout.readline() == b"row 0\n"
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 1, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
+
+
 # ---------------------------------------------------------------- bad data: caught before training starts
 
 @pytest.mark.parametrize("corrupt", C.READ_BY_TRAINING)

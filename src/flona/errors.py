@@ -149,7 +149,13 @@ def entry_point(main: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(main)
     def run(*args: Any, **kwargs: Any) -> Any:
-        with boundary(), _hydra_passes_exceptions():
-            return main(*args, **kwargs)
+        try:
+            with boundary(), _hydra_passes_exceptions():
+                return main(*args, **kwargs)
+        except BrokenPipeError:
+            # whoever read stdout stopped (`... | head`): end quietly, as other command-line tools do; stdout
+            # goes to devnull so that the interpreter's own flush at exit does not fail again
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise SystemExit(1) from None
 
     return run
