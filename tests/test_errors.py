@@ -127,7 +127,6 @@ def test_the_command_line_shows_one_error_line(world, tmp_path):
     assert C.snapshot(world.root) == before
 
 
-
 def test_a_reader_that_stops_early_ends_the_command_quietly():
     """`python -m flona.report ... | head`: the closed pipe ends the command with status 1 and no traceback."""
     script = ("from flona.errors import entry_point\n"
