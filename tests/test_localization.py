@@ -9,6 +9,7 @@ from flona.localization import (ColumnDepthNet, DepthBins, F3LocLocalizer, Histo
                                 floorplan_depths, load_or_build_table, pose_errors, recall, relative_motion,
                                 sequential_success)
 from flona.localization.checkpoint import load_localizer
+from flona.localization.close_views import close_view_poses
 from flona.localization.filter import TEMPERATURE_CANDIDATES, calibrated_temperature, moved_to_current
 from flona.map_frame import MapFrame
 
@@ -353,6 +354,41 @@ def test_obstacle_depths_see_the_furniture_the_floor_plan_leaves_out(micro_world
     assert (b < a - 0.3).mean() > 0.01  # and some columns look at it (2 % of them in this scene)
     with pytest.raises(ValueError, match="data.depth_map"):
         LocalizerFrames(micro_world, "train", depth_map="walls")
+
+
+def test_close_view_poses_face_a_near_obstacle_inside_the_building():
+    fp, frame = box_room(600, 100)  # a 4 x 4 m room
+    trav = fp.copy()
+    trav[280:320, 280:320] = 0  # a 0.4 m box in its middle, not on the plan
+    rng = np.random.default_rng(0)
+    poses = close_view_poses(trav, fp, frame, 400, (0.18, 1.0), fov=90.0, rng=rng)
+    assert poses.shape == (400, 3)
+    caster = RayCaster(trav, frame, 20.0)
+    ranges = floorplan_depths(caster, poses, 91, 90.0, 0.0, 15.0) / np.cos(column_angles(91, 90.0))  # (400, 91)
+    x, y = np.abs(poses[:, 0]), np.abs(poses[:, 1])
+    to_box = np.hypot(np.maximum(x - 0.2, 0), np.maximum(y - 0.2, 0))
+    nearest = np.minimum(to_box, 2.0 - np.maximum(x, y))  # metres to the box or the room's walls
+    assert (nearest > 0.16).all() and (nearest < 1.02).all()  # all within the range, none on an obstacle
+    assert 0.3 < (nearest < 0.59).mean() < 0.7  # drawn evenly over distance, not over area
+    assert (ranges.min(1) < nearest + 0.03).all()  # turned by at most half the fov: the nearest point is in view
+    with pytest.raises(ValueError, match="data.close_view_distance"):
+        close_view_poses(trav, fp, frame, 4, (1.0, 0.5), fov=90.0, rng=rng)
+    assert close_view_poses(trav, fp, frame, 4, (3.0, 4.0), fov=90.0, rng=rng).shape == (0, 3)
+
+
+def test_close_views_join_the_training_frames_with_near_labels(micro_world):
+    plain = LocalizerFrames(micro_world, "val", image_size=32, columns=8, seed=0, depth_map="traversability")
+    close = LocalizerFrames(micro_world, "val", image_size=32, columns=8, seed=0, depth_map="traversability",
+                            close_views=12)
+    scenes = len(close.reader.scenes("val"))
+    assert len(close) == len(plain) + 12 * scenes and close.close_images.shape[0] == 12 * scenes
+    views = [i for i, (_, k, _) in enumerate(close.index) if k < 0]
+    near = np.stack([close[i]["depth"].numpy() for i in views]).min(1)
+    assert (near < 1.45).all()  # within the far end along a column up to 45 deg off the obstacle
+    assert np.median(near) < np.median(np.stack([plain[i]["depth"].numpy() for i in range(len(plain))]).min(1))
+    again = LocalizerFrames(micro_world, "val", image_size=32, columns=8, seed=0, depth_map="traversability",
+                            close_views=12)
+    assert np.array_equal(again.close_images, close.close_images)  # seeded poses, deterministic renders
 
 
 def test_dataset_yields_documented_shapes(micro_world):

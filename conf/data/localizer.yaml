@@ -20,6 +20,9 @@ frames_per_epoch: null     # a new seeded draw of this many training frames ever
 augment: false             # training frames: colour gains and mirroring (depth columns reversed with them)
 depth_map: floor_plan      # labels cast on: floor_plan (the localizer) | traversability (furniture too: the
 #                            obstacle sensor, +experiment=obstacle_depth)
+close_views: 0             # training frames rendered per scene near an obstacle, facing it (generated data only):
+#                            the views just before a bump, which the expert episodes rarely show
+close_view_distance: [0.18, 1.0]  # metres from the nearest obstacle, drawn evenly (0.18: the robot radius)
 max_val_frames: 512
 seed: ${seed}
 table_cache_dir: ${paths.data_dir}/ray_tables   # ray tables per scene (file names carry a map hash)

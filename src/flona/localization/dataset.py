@@ -21,6 +21,7 @@ from flona.data.preflight import preflight
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.data.splits import AUTO, check_training_splits, validation_holdout
 from flona.data.transforms import prepare_image
+from flona.localization.close_views import close_view_poses, render_views
 from flona.localization.depth import floorplan_depths
 from flona.planning.raycast import RayCaster
 from flona.localization.table import RayTable, load_or_build_table
@@ -38,7 +39,8 @@ class LocalizerFrames(Dataset):
     def __init__(self, root: str | Path | FloNaDataset, split: str = "train", image_size: int = 224, columns: int = 40,
                  fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0, frame_stride: int = 1,
                  max_frames: int | None = None, seed: int = 0, augment: bool = False,
-                 depth_map: str = "floor_plan"):
+                 depth_map: str = "floor_plan", close_views: int = 0,
+                 close_view_distance: tuple[float, float] = (0.18, 1.0)):
         if frame_stride < 1:
             raise ValueError(f"frame_stride must be at least 1, got {frame_stride}")
         if depth_map not in DEPTH_MAPS:
@@ -57,6 +59,9 @@ class LocalizerFrames(Dataset):
                 frames = np.arange(0, len(traj), frame_stride)
                 index += [(entry.name, k, int(i)) for i in frames]
                 poses.append(np.column_stack([traj[frames, :2], trajectory_yaws(traj)[frames]]))
+        self.close_images = np.zeros((0, 1, 1, 3), np.uint8)  # (V, R, R, 3): the close views' frames
+        if close_views > 0:
+            index, poses = self._add_close_views(index, poses, int(close_views), close_view_distance, seed)
         if not index:
             raise DatasetError(f"no {split} frames in {self.reader.root}")
         # a fixed random order, so that any prefix (validation localizes the first frames) spans the scenes
@@ -64,6 +69,27 @@ class LocalizerFrames(Dataset):
         self.poses = np.concatenate(poses).astype(np.float32)[keep]  # (M, 3)
         self.index = [index[i] for i in keep]
         self._casters: dict[str, RayCaster] = {}
+
+    def _add_close_views(self, index: list, poses: list, per_scene: int, distance, seed: int) -> tuple[list, list]:
+        """The index and pose lists with ``per_scene`` close views of every scene appended (trajectory id -1)."""
+        from tqdm.auto import tqdm
+
+        chunks = []
+        for s, entry in enumerate(tqdm(self.reader.scenes(self.split), desc=f"close views ({self.split})")):
+            meta = self.reader.scene_meta(entry.name)
+            if meta is None or "scene" not in meta:
+                raise DatasetError(f"{self.reader.root}: scene {entry.name} has no scene.json with its scene, so no "
+                                   "close views can be rendered (official data): set data.close_views=0")
+            rng = np.random.default_rng([seed, s])
+            view_poses = close_view_poses(self.reader.trav_map(entry.name), self.reader.floor_plan(entry.name),
+                                          self.reader.map_frame(entry.name), per_scene, distance,
+                                          self.fovs[entry.name], rng)
+            start = sum(map(len, chunks))
+            chunks.append(render_views(meta["scene"], meta["camera"], view_poses))
+            index += [(entry.name, -1, start + j) for j in range(len(view_poses))]
+            poses.append(view_poses)
+        self.close_images = np.concatenate(chunks)
+        return index, poses
 
     def _scene_fov(self, name: str, fallback: float | None) -> float:
         meta = self.reader.scene_meta(name)
@@ -88,7 +114,7 @@ class LocalizerFrames(Dataset):
     def __getitem__(self, i: int) -> dict:
         name, k, frame = self.index[i]
         pose = self.poses[i]
-        frame_rgb = self.reader.frame(name, k, frame)
+        frame_rgb = self.close_images[frame] if k < 0 else self.reader.frame(name, k, frame)
         depth = floorplan_depths(self.caster(name), pose[None].astype(np.float64), self.columns, self.fovs[name],
                                  self.d_min, self.d_max)[0]
         if self.augment:
@@ -115,7 +141,7 @@ class LocalizerDataModule(L.LightningDataModule):
     when set; ``table_interior_only`` skips cells outside the building) for the localizer's validation
     recall. ``frames_per_epoch``: each training epoch a new seeded draw of that many frames (None: all of
     them), so that short runs see many frames once rather than a few many times; ``augment``: training
-    frames augmented (``LocalizerFrames``). With ``check``, both splits pass the pre-flight check
+    frames augmented, ``close_views`` per training scene added (``LocalizerFrames``). With ``check``, both splits pass the pre-flight check
     (``flona.data.preflight``) when the module is built."""
 
     def __init__(self, root: str | Path, image_size: int = 224, batch_size: int = 32, num_workers: int = 2,
@@ -126,7 +152,8 @@ class LocalizerDataModule(L.LightningDataModule):
                  table_cache_dir: str | Path | None = None, table_cell: float = 0.1, table_orientations: int = 36,
                  table_max_range: float = 10.0, table_interior_only: bool = False, pin_memory: bool = False,
                  check: bool = True, frames_per_epoch: int | None = None, augment: bool = False,
-                 depth_map: str = "floor_plan"):
+                 depth_map: str = "floor_plan", close_views: int = 0,
+                 close_view_distance: tuple[float, float] = (0.18, 1.0)):
         super().__init__()
         self.save_hyperparameters()
         check_training_splits(train_split, val_split)
@@ -139,15 +166,16 @@ class LocalizerDataModule(L.LightningDataModule):
         if check:
             preflight(root, self.dataset.folders((train_split, val_split)))
 
-    def _frames(self, split: str, max_frames: int | None, augment: bool = False) -> LocalizerFrames:
+    def _frames(self, split: str, max_frames: int | None, augment: bool = False,
+                close_views: int = 0) -> LocalizerFrames:
         h = self.hparams
         return LocalizerFrames(self.dataset, split, h.image_size, h.columns, h.fov, h.d_min, h.d_max, h.frame_stride,
-                               max_frames, h.seed, augment, h.depth_map)
+                               max_frames, h.seed, augment, h.depth_map, close_views, tuple(h.close_view_distance))
 
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit") and self.train_set is None:
             self.train_set = self._frames(self.hparams.train_split, self.hparams.max_train_frames,
-                                          self.hparams.augment)
+                                          self.hparams.augment, self.hparams.close_views)
         if stage in (None, "fit", "validate") and self.val_set is None:
             self.val_set = self._frames(self.hparams.val_split, self.hparams.max_val_frames)
 
