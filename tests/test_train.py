@@ -54,6 +54,17 @@ def test_loc_diff_trains_on_the_route_over_what_was_seen(micro_world, tmp_path):
     assert {"val/ade", "val/route_ade"} <= set(metrics)
 
 
+def test_obstacle_sensor_trains_with_close_views(micro_world, tmp_path):
+    """obstacle_depth: traversability depths, with frames rendered near obstacles among the training frames."""
+    cfg = compose("train", ["+experiment=obstacle_depth", f"data.root={micro_world}", f"run_dir={tmp_path}",
+                            "+trainer.fast_dev_run=true", "data.batch_size=4", "data.close_views=3", "data.num_workers=0",
+                            "data.image_size=32", "data.max_val_frames=8",
+                            "model.backbone=test_resnet", "model.num_columns=8", "model.num_bins=16",
+                            "model.embed_dim=32", "model.num_heads=4"])
+    assert cfg.data.depth_map == "traversability" and cfg.data.close_views == 3
+    assert "val/depth_l1" in train(cfg)
+
+
 def test_nothing_to_train_is_said_clearly(tmp_path):
     with pytest.raises(ValueError, match="nothing to train"):
         train(compose("train", ["+experiment=loc_astar_gt", f"run_dir={tmp_path}"]))
