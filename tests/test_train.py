@@ -9,6 +9,7 @@ import torch
 
 from conftest import MICRO_WORLD
 from flona.config import compose
+from flona.localization.checkpoint import load_localizer
 from flona.train import train
 
 EXPERIMENTS = ["naive", "loc_gt", "loc_gt_paper", "loc_noisy", "loc_f3", "loc_diff_gt", "f3loc", "loc_astar_gt",
@@ -57,12 +58,15 @@ def test_loc_diff_trains_on_the_route_over_what_was_seen(micro_world, tmp_path):
 def test_obstacle_sensor_trains_with_close_views(micro_world, tmp_path):
     """obstacle_depth: traversability depths, with frames rendered near obstacles among the training frames."""
     cfg = compose("train", ["+experiment=obstacle_depth", f"data.root={micro_world}", f"run_dir={tmp_path}",
-                            "+trainer.fast_dev_run=true", "data.batch_size=4", "data.close_views=3", "data.num_workers=0",
-                            "data.image_size=32", "data.max_val_frames=8",
+                            "trainer.max_epochs=1", "trainer.check_val_every_n_epoch=1", "logger=none",
+                            "+trainer.limit_train_batches=1", "+trainer.limit_val_batches=1", "data.batch_size=4",
+                            "data.close_views=3", "data.num_workers=0", "data.image_size=32", "data.max_val_frames=8",
                             "model.backbone=test_resnet", "model.num_columns=8", "model.num_bins=16",
                             "model.embed_dim=32", "model.num_heads=4"])
     assert cfg.data.depth_map == "traversability" and cfg.data.close_views == 3
     assert "val/depth_l1" in train(cfg)
+    sensor = load_localizer(tmp_path / "checkpoints" / "last.ckpt")  # read with weights_only: plain hparams
+    assert sensor.depth_map == "traversability"
 
 
 def test_nothing_to_train_is_said_clearly(tmp_path):

@@ -155,6 +155,7 @@ class LocalizerDataModule(L.LightningDataModule):
                  depth_map: str = "floor_plan", close_views: int = 0,
                  close_view_distance: tuple[float, float] = (0.18, 1.0)):
         super().__init__()
+        close_view_distance = [float(d) for d in close_view_distance]  # plain floats: checkpoints load safely
         self.save_hyperparameters()
         check_training_splits(train_split, val_split)
         if frames_per_epoch is not None and int(frames_per_epoch) < 1:
