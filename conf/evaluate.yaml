@@ -33,12 +33,15 @@ evaluation:
   #                         look (a few mm of motion), so that the next frame sees the way (route-cue agents; null: off)
   obstacles:              # sightings: the route cue avoids what the camera saw (route-cue agents only)
     sensor: none          # none | oracle (rays on the traversability map: the perfect sensor, a reference) |
+    #                       depth_camera (a perfect depth camera: what the camera's view holds, a reference) |
     #                       network (a trained obstacle-depth network: +experiment=obstacle_depth)
     checkpoint: null      # sensor=network: <obstacle_depth run>/checkpoints/last.ckpt
     quantile: null        # sensor=network: each column's depth at this quantile of the network's bin distribution
     #                       (lower: more cautious); null: the distribution's mean
-    columns: 40           # sensor=oracle: image columns with a distance each (a network: its own)
+    columns: 40           # sensor=oracle / depth_camera: image columns with a distance each (a network: its own)
     fov: null             # sensor=oracle: degrees; null: the camera's (sightings count within model.inputs.seen_range)
+    band: [0.15, 1.70]    # sensor=depth_camera: metres above the floor where what it sees is an obstacle
+    #                       (the traversability maps' world.maps.obstacle_band)
     radius: null          # metres: route cells this close to a sighting cost more; null: model.inputs.seen_radius
     #                       (a policy's from its checkpoint: the rule it trained with when data seen_every > 0)
     frames_between: 0     # the sensor also reads this many frames of the waypoints passed since the last plan

@@ -152,6 +152,40 @@ def test_rollout_callback_repeats_its_episodes_exactly(micro_world, tmp_path):
     assert scenes == {s.name for s in ds.scenes("val")}  # never the test scenes
 
 
+def test_depth_camera_sees_what_is_in_view_and_the_oracle_also_what_is_below_it():
+    """A pillar 1.05 m ahead on the left, a 0.3 m box 0.3-0.5 m ahead on the right: below a 90 deg camera's view
+    at 0.85 m (its lowest ray is 0.35 m up at 0.5 m), so the depth camera sees the wall behind it, 2 m ahead."""
+    from flona.scenes import Box, Part, Scene, map_frame_for, traversability_map
+    from flona.scenes.layout import Layout, Rect, Room
+    from flona.evaluation.route_memory import DepthCameraObstacles, OracleObstacles
+    from flona.sim.camera import CameraConfig
+
+    grey = (0.6, 0.6, 0.6, 1.0)
+    walls = [Box((0.0, 2.05, 1.3), (4.2, 0.1, 2.6)), Box((0.0, -2.05, 1.3), (4.2, 0.1, 2.6)),
+             Box((2.05, 0.0, 1.3), (0.1, 4.2, 2.6)), Box((-2.05, 0.0, 1.3), (0.1, 4.2, 2.6))]
+    parts = [Part("floor", "floor", grey, [Box((0.0, 0.0, -0.05), (4.2, 4.2, 0.1))]),
+             Part("walls", "wall", grey, walls),
+             Part("pillar", "wall", grey, [Box((1.2, 0.8, 1.3), (0.3, 0.3, 2.6))]),
+             Part("box", "furniture", (0.5, 0.2, 0.1, 1.0), [Box((0.4, -0.3, 0.15), (0.2, 0.4, 0.3))])]
+    scene = Scene("Box_0", "small", 0, Layout(Rect(-2.1, -2.1, 2.1, 2.1), [Room(0, Rect(-2, -2, 2, 2))]), parts)
+    frame = map_frame_for(scene)
+    camera = CameraConfig(fov=90.0, resolution=64)
+    sensor = DepthCameraObstacles({"Box_0": scene}, camera, columns=16)
+    oracle = OracleObstacles({"Box_0": (traversability_map(scene, frame), frame)}, camera.fov, columns=16)
+    obs = [SimpleNamespace(scene="Box_0", position=np.zeros(2), yaw=0.0)]
+    seen, truth = sensor.distances(obs)[0], oracle.distances(obs)[0]
+    ahead = np.cos(sensor.angles)  # distance along a column's ray = depth ahead / cos
+    box = (sensor.angles < -0.25) & (sensor.angles > -0.5)  # columns through the box (right of the heading)
+    pillar = (sensor.angles > 0.55) & (sensor.angles < 0.65)
+    assert box.any() and pillar.any()
+    np.testing.assert_allclose(truth[box] * ahead[box], 0.3, atol=0.03)  # the oracle: the box's near face
+    np.testing.assert_allclose(seen[box] * ahead[box], 2.0, atol=0.03)  # the camera: the wall behind it
+    np.testing.assert_allclose(seen[pillar] * ahead[pillar], 1.05, atol=0.05)  # in view: both see the pillar
+    np.testing.assert_allclose(truth[pillar] * ahead[pillar], 1.05, atol=0.05)
+    with pytest.raises(ValueError, match="evaluation.obstacles.band"):
+        DepthCameraObstacles({"Box_0": scene}, camera, band=(1.0, 0.5))
+
+
 def test_route_follower_with_a_network_obstacle_sensor(micro_world, tmp_path):
     """evaluation.obstacles.sensor=network: a column-depth network trained on traversability depths drives the
     route memory's sightings; one trained on floor-plan depths (a localizer) is refused, naming the key."""
@@ -169,6 +203,8 @@ def test_route_follower_with_a_network_obstacle_sensor(micro_world, tmp_path):
     assert metrics["episodes"] == 2
     record = json.loads((tmp_path / "run" / "evaluation.json").read_text())
     assert record["obstacles"]["sensor"] == "network" and record["look_first_view"] == 45
+    depth_args = [a.replace("=network", "=depth_camera") for a in args]  # the perfect depth camera instead
+    assert evaluate(eval_cfg(tmp_path / "depth", micro_world, *depth_args))["episodes"] == 2
     with pytest.raises(ValueError, match="evaluation.obstacles.checkpoint=.*floor-plan depths"):
         evaluate(eval_cfg(tmp_path / "bad", micro_world, *args,
                           f"evaluation.obstacles.checkpoint={paths['floor_plan']}"))

@@ -17,19 +17,23 @@ from flona.runs import build_loggers, ensure_world, log_images, resolve_run_dir,
 
 def make_sensor(cfg: DictConfig, bench):
     """The obstacle sensor of the route memory (``evaluation.obstacles.sensor``): None, the oracle on the
-    benchmark scenes' traversability maps, or a trained obstacle-depth network."""
-    from flona.evaluation.route_memory import NetworkObstacles, OracleObstacles
+    benchmark scenes' traversability maps, a perfect depth camera, or a trained obstacle-depth network."""
+    from flona.evaluation.route_memory import DepthCameraObstacles, NetworkObstacles, OracleObstacles
 
     o = cfg.evaluation.obstacles
     if o.sensor in (None, "none"):
         return None
-    if o.sensor not in ("oracle", "network"):
-        raise ConfigError(f"evaluation.obstacles.sensor must be none, oracle or network, got {o.sensor!r}")
+    if o.sensor not in ("oracle", "depth_camera", "network"):
+        raise ConfigError("evaluation.obstacles.sensor must be none, oracle, depth_camera or network, got "
+                          f"{o.sensor!r}")
     if o.columns < 1:
         raise ConfigError(f"evaluation.obstacles.columns must be >= 1, got {o.columns}")
     if o.sensor == "network":
         return NetworkObstacles(o.checkpoint, cfg.evaluation.device, key="evaluation.obstacles.checkpoint",
                                 quantile=o.quantile)
+    if o.sensor == "depth_camera":
+        return DepthCameraObstacles({name: a.scene for name, a in bench.scenes.items()}, bench.camera,
+                                    int(o.columns), tuple(o.band))
     fov = bench.camera.fov if o.fov is None else float(o.fov)
     return OracleObstacles({name: (a.trav_map, a.frame) for name, a in bench.scenes.items()}, fov, int(o.columns))
 

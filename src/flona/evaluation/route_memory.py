@@ -34,6 +34,8 @@ from flona.evaluation.rollout import Observation
 from flona.planning.raycast import RayCaster, column_angles
 from flona.map_frame import MapFrame
 from flona.planning.route import RouteGrid
+from flona.scenes import Scene
+from flona.sim.camera import CameraConfig, column_obstacle_distances
 
 
 class ObstacleSensor(Protocol):
@@ -55,6 +57,35 @@ class OracleObstacles:
 
     def distances(self, observations: list[Observation]) -> np.ndarray:
         return np.stack([self._casters[o.scene].cast(o.position[None], o.yaw + self.angles)[0] for o in observations])
+
+
+class DepthCameraObstacles:
+    """A perfect depth camera, for reference: the scene rendered in depth from the observation's pose
+    estimate, per column the nearest point seen between the obstacle ``band``'s heights (metres). Unlike the
+    oracle it misses what is below or above the camera's view: the ceiling of what any reading of the frames
+    can give."""
+
+    uses_images = False  # it renders its own depth view
+
+    def __init__(self, scenes: dict[str, Scene], camera: CameraConfig, columns: int = 40,
+                 band: tuple[float, float] = (0.15, 1.70), max_range: float = 10.0):
+        if not 0 <= band[0] < band[1]:
+            raise ValueError(f"evaluation.obstacles.band must be [low, high] metres with 0 <= low < high, got {band}")
+        self.scenes, self.camera, self.band, self.max_range = scenes, camera, tuple(band), float(max_range)
+        self.angles = column_angles(columns, camera.fov)
+        self._worlds = {}  # scene -> SimWorld: one each, as a batch's episodes come from several scenes
+
+    def _render(self, o: Observation) -> np.ndarray:
+        from flona.sim.world import SimWorld  # pybullet only where depth is rendered
+
+        if o.scene not in self._worlds:
+            self._worlds[o.scene] = SimWorld(self.camera)
+            self._worlds[o.scene].load_scene(self.scenes[o.scene])
+        return self._worlds[o.scene].render_depth(*o.position, o.yaw)
+
+    def distances(self, observations: list[Observation]) -> np.ndarray:
+        return np.stack([column_obstacle_distances(self._render(o), self.camera.fov, self.camera.height, self.band,
+                                                   self.angles, self.max_range) for o in observations])
 
 
 class NetworkObstacles:

@@ -81,6 +81,16 @@ class SimWorld:
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(r, r, 4)[:, :, :3]
 
+    def render_depth(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """(R, R) float32 planar depth (metres along the optical axis) of the view ``render`` gives."""
+        eye, target = view_target(x, y, yaw, self.camera.height)
+        view = pb.computeViewMatrix(eye, target, [0, 0, 1])
+        r, near, far = self.camera.resolution, self.camera.near, self.camera.far
+        _, _, _, buffer, _ = pb.getCameraImage(r, r, view, self._projection, renderer=pb.ER_TINY_RENDERER,
+                                               flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
+        buffer = np.asarray(buffer, dtype=np.float64).reshape(r, r)
+        return (far * near / (far - (far - near) * buffer)).astype(np.float32)  # the z-buffer made linear
+
     def render_top_view(self, resolution: int = 512, ceiling: float | None = None) -> tuple[np.ndarray, float]:
         """(R, R, 3) near-orthographic view from above of the loaded scene, cut just below the ceiling.
 
