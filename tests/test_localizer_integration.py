@@ -360,6 +360,7 @@ def test_sensor_scores_by_hand():
     assert s["recall_placed_within_m"] == {"0.25": 50.0, "0.5": 100.0}
     assert s["false_on_plan_walls"] == 50 and s["false_on_all"] == pytest.approx(100 / 3)
     assert s["placement_error_m"]["median"] == pytest.approx(0.25)
+    assert s["read_too_near"] == 25  # the wall of column 2, of the 4 columns with anything within 3 m
     with pytest.raises(ValueError, match="differ"):
         sensor_scores(pred[:, :3], truth, walls, 3.0, 0.3)
 

@@ -16,8 +16,8 @@ data:
   frame_stride: 1
   frames_per_epoch: 8000
   augment: true
-  close_views: 1500          # per training scene, near an obstacle: the frames before a bump (measured in
-#                            docs/evaluation.md, "The camera alone")
+  close_views: 0             # per training scene, frames rendered near an obstacle (1500: near readings 0.2 m
+#                            closer to the truth, no rollout gain on the validation scenes; docs/evaluation.md)
 trainer:
   max_epochs: 12             # chosen on the validation scenes: false sightings on plan walls 8.3 % against 13.7 at 6
   check_val_every_n_epoch: 3

@@ -11,6 +11,10 @@ column, over ``frames_per_scene`` seeded frames per scene:
   cells behind the furniture);
 - **false sightings**: the share of columns that look at a floor-plan wall within range (nothing the plan
   leaves out) on which the network reports one, and the share over all columns without a true sighting;
+- **read too near**: the share of columns with anything (a wall or furniture) within range that the network
+  reads more than 0.15 m nearer than it is: on the seen map such readings close passages that are open (with a
+  perfect depth camera read 0.15 m too near the route follower loses 21 points; readings 0.3 m too far cost
+  nothing, docs/evaluation.md);
 - the signed placement error (network minus truth, metres along the ray) of true sightings also reported:
   median and quartiles; the mean planar depth error (all columns, and columns with something within range).
 
@@ -32,6 +36,7 @@ from flona.planning.raycast import RayCaster, column_angles
 
 RANGE_BANDS = (1.0, 2.0, 3.0)  # metres: recall of true sightings nearer than each
 PLACEMENT_TOLERANCES = (0.25, 0.5)  # metres along the ray
+TOO_NEAR = 0.15  # metres along the ray: a reading this much short of the truth is "too near"
 
 
 def sensor_scores(pred: np.ndarray, truth: np.ndarray, walls: np.ndarray, seen_range: float,
@@ -57,6 +62,7 @@ def sensor_scores(pred: np.ndarray, truth: np.ndarray, walls: np.ndarray, seen_r
                                    for tol in PLACEMENT_TOLERANCES},
         "false_on_plan_walls": share(said, plan_wall),
         "false_on_all": share(said, ~real),
+        "read_too_near": share(pred < truth - TOO_NEAR, truth < seen_range),
         "placement_error_m": {"q25": quartiles[0], "median": quartiles[1], "q75": quartiles[2]},
     }
 
@@ -74,6 +80,7 @@ def _markdown(metrics: dict) -> str:
             *((f"recall, placed within {k} m", f(v)) for k, v in s["recall_placed_within_m"].items()),
             ("false sightings on floor-plan walls within range", f(s["false_on_plan_walls"])),
             ("false sightings, all columns without a true one", f(s["false_on_all"])),
+            (f"read over {TOO_NEAR:g} m too near, columns with anything within range", f(s["read_too_near"])),
             ("placement error of true sightings, median [quartiles]", q_text),
             ("mean depth error, all columns / within range", f"{metrics['depth_l1_m']:.3f} / "
                                                                f"{metrics['depth_l1_in_range_m']:.3f} m")]
