@@ -87,6 +87,14 @@ class DepthCameraObstacles:
         return np.stack([column_obstacle_distances(self._render(o), self.camera.fov, self.camera.height, self.band,
                                                    self.angles, self.max_range) for o in observations])
 
+    def close(self) -> None:
+        """Disconnect its pybullet worlds (also when the sensor is dropped)."""
+        for world in self._worlds.values():
+            world.close()
+        self._worlds.clear()
+
+    __del__ = close
+
 
 class NetworkObstacles:
     """A column-depth network trained on traversability depths (``+experiment=obstacle_depth``) as the sensor:
