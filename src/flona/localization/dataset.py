@@ -74,7 +74,7 @@ class LocalizerFrames(Dataset):
         """The index and pose lists with ``per_scene`` close views of every scene appended (trajectory id -1)."""
         from tqdm.auto import tqdm
 
-        chunks = []
+        chunks, rendered = [], 0
         for s, entry in enumerate(tqdm(self.reader.scenes(self.split), desc=f"close views ({self.split})")):
             meta = self.reader.scene_meta(entry.name)
             if meta is None or "scene" not in meta:
@@ -84,9 +84,9 @@ class LocalizerFrames(Dataset):
             view_poses = close_view_poses(self.reader.trav_map(entry.name), self.reader.floor_plan(entry.name),
                                           self.reader.map_frame(entry.name), per_scene, distance,
                                           self.fovs[entry.name], rng)
-            start = sum(map(len, chunks))
             chunks.append(render_views(meta["scene"], meta["camera"], view_poses))
-            index += [(entry.name, -1, start + j) for j in range(len(view_poses))]
+            index += [(entry.name, -1, rendered + j) for j in range(len(view_poses))]
+            rendered += len(view_poses)
             poses.append(view_poses)
         self.close_images = np.concatenate(chunks)
         return index, poses
@@ -141,8 +141,8 @@ class LocalizerDataModule(L.LightningDataModule):
     when set; ``table_interior_only`` skips cells outside the building) for the localizer's validation
     recall. ``frames_per_epoch``: each training epoch a new seeded draw of that many frames (None: all of
     them), so that short runs see many frames once rather than a few many times; ``augment``: training
-    frames augmented, ``close_views`` per training scene added (``LocalizerFrames``). With ``check``, both splits pass the pre-flight check
-    (``flona.data.preflight``) when the module is built."""
+    frames augmented, ``close_views`` per training scene added (``LocalizerFrames``). With ``check``, both
+    splits pass the pre-flight check (``flona.data.preflight``) when the module is built."""
 
     def __init__(self, root: str | Path, image_size: int = 224, batch_size: int = 32, num_workers: int = 2,
                  columns: int = 40, fov: float | None = None, d_min: float = 0.1, d_max: float = 15.0,

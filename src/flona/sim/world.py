@@ -70,23 +70,25 @@ class SimWorld:
             self.bodies.append(pb.createMultiBody(0, collision, visual, physicsClientId=self.client))
         self.scene = scene
 
+    def _view(self, x: float, y: float, yaw: float) -> list:
+        """pybullet's view matrix of the agent's camera at (x, y) metres facing ``yaw`` radians."""
+        eye, target = view_target(x, y, yaw, self.camera.height)
+        return pb.computeViewMatrix(eye, target, [0, 0, 1])
+
     def render(self, x: float, y: float, yaw: float) -> np.ndarray:
         """(R, R, 3) uint8 RGB image from (x, y) metres facing ``yaw`` radians, with the CPU renderer."""
-        eye, target = view_target(x, y, yaw, self.camera.height)
-        view = pb.computeViewMatrix(eye, target, [0, 0, 1])
         r = self.camera.resolution
         _, _, rgba, _, _ = pb.getCameraImage(
-            r, r, view, self._projection, renderer=pb.ER_TINY_RENDERER, shadow=0,
+            r, r, self._view(x, y, yaw), self._projection, renderer=pb.ER_TINY_RENDERER, shadow=0,
             lightDirection=LIGHT_DIRECTION, flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client,
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(r, r, 4)[:, :, :3]
 
     def render_depth(self, x: float, y: float, yaw: float) -> np.ndarray:
         """(R, R) float32 planar depth (metres along the optical axis) of the view ``render`` gives."""
-        eye, target = view_target(x, y, yaw, self.camera.height)
-        view = pb.computeViewMatrix(eye, target, [0, 0, 1])
         r, near, far = self.camera.resolution, self.camera.near, self.camera.far
-        _, _, _, buffer, _ = pb.getCameraImage(r, r, view, self._projection, renderer=pb.ER_TINY_RENDERER,
+        _, _, _, buffer, _ = pb.getCameraImage(r, r, self._view(x, y, yaw), self._projection,
+                                               renderer=pb.ER_TINY_RENDERER,
                                                flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
         buffer = np.asarray(buffer, dtype=np.float64).reshape(r, r)
         return (far * near / (far - (far - near) * buffer)).astype(np.float32)  # the z-buffer made linear
