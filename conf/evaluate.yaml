@@ -35,7 +35,8 @@ evaluation:
     sensor: none          # none | oracle (rays on the traversability map: the perfect sensor, a reference) |
     #                       depth_camera (a perfect depth camera: what the camera's view holds, a reference) |
     #                       network (a trained obstacle-depth network: +experiment=obstacle_depth)
-    checkpoint: null      # sensor=network: <obstacle_depth run>/checkpoints/last.ckpt
+    checkpoint: null      # sensor=network: <obstacle_depth run>/checkpoints/last.ckpt, or a list of them: an
+    #                       ensemble (each column's bin distribution the mean of theirs)
     quantile: null        # sensor=network: each column's depth at this quantile of the network's bin distribution
     #                       (lower: more cautious); null: the distribution's mean
     columns: 40           # sensor=oracle / depth_camera: image columns with a distance each (a network: its own)

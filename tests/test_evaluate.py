@@ -189,13 +189,15 @@ def test_depth_camera_sees_what_is_in_view_and_the_oracle_also_what_is_below_it(
 def test_route_follower_with_a_network_obstacle_sensor(micro_world, tmp_path):
     """evaluation.obstacles.sensor=network: a column-depth network trained on traversability depths drives the
     route memory's sightings; one trained on floor-plan depths (a localizer) is refused, naming the key."""
-    torch.manual_seed(0)
-    sensor = F3LocLocalizer(num_columns=8, fov=45.0, **TINY_NET)
-    paths = {}
-    for depth_map in ("traversability", "floor_plan"):
-        paths[depth_map] = tmp_path / f"{depth_map}.ckpt"
+    def saved(name, seed=0, columns=8, depth_map="traversability"):
+        torch.manual_seed(seed)
+        sensor = F3LocLocalizer(num_columns=columns, fov=45.0, **TINY_NET)
         torch.save({"state_dict": sensor.state_dict(), "hyper_parameters": dict(sensor.hparams),
-                    "datamodule_hyper_parameters": {"image_size": 32, "depth_map": depth_map}}, paths[depth_map])
+                    "datamodule_hyper_parameters": {"image_size": 32, "depth_map": depth_map}}, tmp_path / name)
+        return tmp_path / name
+
+    paths = {"traversability": saved("traversability.ckpt"),
+             "floor_plan": saved("floor_plan.ckpt", depth_map="floor_plan")}
     args = ["+experiment=route_gt", "evaluation.max_episodes=2", "evaluation.obstacles.sensor=network",
             "evaluation.look_first_view=45", "logger=none"]
     metrics = evaluate(eval_cfg(tmp_path / "run", micro_world, *args,
@@ -215,6 +217,18 @@ def test_route_follower_with_a_network_obstacle_sensor(micro_world, tmp_path):
     assert near.shape == mean.shape == (2, 8) and (near < mean).all()
     with pytest.raises(ValueError, match="evaluation.obstacles.quantile"):
         NetworkObstacles(paths["traversability"], quantile=1.5)
+    # an ensemble: the mixture of the members' bin distributions (its mean is the mean of theirs, its quantile
+    # between theirs); members that read differently are refused
+    paths["other"] = saved("other.ckpt", seed=1)
+    second = NetworkObstacles(paths["other"]).distances(frames)
+    both = NetworkObstacles([paths["traversability"], paths["other"]]).distances(frames)
+    np.testing.assert_allclose(both, (mean + second) / 2, rtol=1e-5)
+    assert not np.allclose(mean, second)
+    q = [NetworkObstacles(p, quantile=0.3).distances(frames) for p in (paths["traversability"], paths["other"])]
+    mixed = NetworkObstacles([paths["traversability"], paths["other"]], quantile=0.3).distances(frames)
+    assert (mixed >= np.minimum(*q) - 1e-6).all() and (mixed <= np.maximum(*q) + 1e-6).all()
+    with pytest.raises(ValueError, match="an ensemble needs them alike"):
+        NetworkObstacles([paths["traversability"], saved("wide.ckpt", columns=4)])
     # python -m flona.evaluate +experiment=obstacle_depth ckpt_path=<sensor>: scored as a sensor, offline
     scores = evaluate(eval_cfg(tmp_path / "offline", micro_world, "+experiment=obstacle_depth", "logger=none",
                                f"ckpt_path={paths['traversability']}", "localization.frames_per_scene=4"))

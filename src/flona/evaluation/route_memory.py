@@ -24,6 +24,7 @@ goal off). The grid is rebuilt only when a cell's cost changes.
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from typing import Protocol
 
@@ -100,7 +101,8 @@ class NetworkObstacles:
     """A column-depth network trained on traversability depths (``+experiment=obstacle_depth``) as the sensor:
     the current frame's predicted planar depth per column (the bins' expectation, or with ``quantile`` the
     depth at that quantile of their distribution: lower is more cautious), turned into the distance along the
-    column's ray."""
+    column's ray. Several checkpoints make an ensemble: each column's bin distribution is the mean of theirs
+    (a mixture), read out the same way."""
 
     uses_images = True
 
@@ -108,16 +110,27 @@ class NetworkObstacles:
         from flona.errors import CheckpointError
         from flona.localization.checkpoint import load_localizer
 
-        self.trained = load_localizer(checkpoint, device, key)
-        if self.trained.depth_map != "traversability":
-            raise CheckpointError(f"{key}={checkpoint}: a localizer trained on floor-plan depths (data.depth_map="
-                                  f"{self.trained.depth_map}) sees no furniture; train the obstacle sensor with "
-                                  "python -m flona.train +experiment=obstacle_depth")
+        single = checkpoint is None or isinstance(checkpoint, (str, os.PathLike))
+        paths = [checkpoint] if single else list(checkpoint)
+        if not paths:
+            raise ValueError(f"{key}: give a checkpoint path or a list of them, got none")
+        self.members = [load_localizer(path, device, key) for path in paths]
+        for path, trained in zip(paths, self.members):
+            if trained.depth_map != "traversability":
+                raise CheckpointError(f"{key}={path}: a localizer trained on floor-plan depths (data.depth_map="
+                                      f"{trained.depth_map}) sees no furniture; train the obstacle sensor with "
+                                      "python -m flona.train +experiment=obstacle_depth")
         if quantile is not None and not 0 < quantile < 1:
             raise ValueError(f"evaluation.obstacles.quantile must lie in (0, 1) or be null, got {quantile}")
-        h = self.trained.model.hparams
+        first = self.members[0]
+        h = first.model.hparams
+        for path, trained in zip(paths[1:], self.members[1:]):
+            if _sensor_layout(trained) != _sensor_layout(first):
+                raise CheckpointError(f"{key}: {path} reads (columns, fov, image size, bins) "
+                                      f"{_sensor_layout(trained)}, {paths[0]} {_sensor_layout(first)}; an "
+                                      "ensemble needs them alike")
         self.angles = column_angles(int(h.num_columns), float(h.fov))
-        self.image_size = self.trained.image_size or 96
+        self.image_size = first.image_size or 96
         self.quantile = quantile
 
     def distances(self, observations: list[Observation]) -> np.ndarray:
@@ -125,9 +138,17 @@ class NetworkObstacles:
 
         from flona.data.transforms import prepare_image
 
-        frames = np.stack([prepare_image(o.image, self.image_size, square="crop") for o in observations])
-        depth = self.trained.model.column_depths_eval(torch.from_numpy(frames), self.quantile)
+        frames = torch.from_numpy(np.stack([prepare_image(o.image, self.image_size, square="crop")
+                                            for o in observations]))
+        bins = self.members[0].model.bins
+        probs = torch.stack([m.model.column_bins_eval(frames) for m in self.members]).mean(0)
+        depth = bins.mean_of(probs) if self.quantile is None else bins.quantile_of(probs, self.quantile)
         return depth.float().cpu().numpy() / np.cos(self.angles)[None]
+
+
+def _sensor_layout(trained) -> tuple:
+    h, b = trained.model.hparams, trained.model.bins
+    return (int(h.num_columns), float(h.fov), trained.image_size, len(b), b.d_min, b.d_max, b.exponent)
 
 
 def bump_position(obs: Observation, ahead: float) -> np.ndarray | None:

@@ -35,18 +35,32 @@ class DepthBins:
 
     def expectation(self, logits: torch.Tensor) -> torch.Tensor:
         """(..., K) logits -> (...) expected depth in metres under their softmax."""
-        if logits.shape[-1] != len(self):
-            raise ValueError(f"expected {len(self)} bins in the last dimension, got shape {tuple(logits.shape)}")
-        centres = torch.as_tensor(self.centres, dtype=logits.dtype, device=logits.device)
-        return torch.softmax(logits, dim=-1) @ centres
+        return self.mean_of(torch.softmax(self._checked(logits), dim=-1))
 
     def quantile(self, logits: torch.Tensor, q: float) -> torch.Tensor:
         """(..., K) logits -> (...) metres: the centre of the first bin at which their softmax's distribution
         function reaches ``q`` in (0, 1) (small q: the nearest depth the network finds plausible)."""
+        return self.quantile_of(torch.softmax(self._checked(logits), dim=-1), q)
+
+    def mean_of(self, probs: torch.Tensor) -> torch.Tensor:
+        """(..., K) bin probabilities -> (...) their expected depth, metres."""
+        return self._checked(probs) @ self._centres(probs)
+
+    def quantile_of(self, probs: torch.Tensor, q: float) -> torch.Tensor:
+        """(..., K) bin probabilities -> (...) metres: the centre of the first bin where their distribution
+        function reaches ``q`` in (0, 1)."""
         if not 0 < q < 1:
             raise ValueError(f"a depth quantile must lie in (0, 1), got {q}")
-        first = (torch.softmax(logits, dim=-1).cumsum(-1) < q).sum(-1).clamp(max=len(self) - 1)
-        return torch.as_tensor(self.centres, dtype=logits.dtype, device=logits.device)[first]
+        first = (self._checked(probs).cumsum(-1) < q).sum(-1).clamp(max=len(self) - 1)
+        return self._centres(probs)[first]
+
+    def _checked(self, values: torch.Tensor) -> torch.Tensor:
+        if values.shape[-1] != len(self):
+            raise ValueError(f"expected {len(self)} bins in the last dimension, got shape {tuple(values.shape)}")
+        return values
+
+    def _centres(self, like: torch.Tensor) -> torch.Tensor:
+        return torch.as_tensor(self.centres, dtype=like.dtype, device=like.device)
 
     def soft_labels(self, depths: torch.Tensor) -> torch.Tensor:
         """(...) metres -> (..., K) target distribution: each depth's weight split between its two nearest bins,

@@ -149,8 +149,12 @@ class F3LocLocalizer(L.LightningModule):
         that quantile of its bin distribution (eval mode, no gradients, mode restored)."""
         if quantile is None:
             return self.predict_depths_eval(images)
+        return self.bins.quantile_of(self.column_bins_eval(images), quantile)
+
+    def column_bins_eval(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, S, S) -> (B, N, K) each column's depth-bin probabilities (eval mode, no gradients)."""
         with evaluation_mode(self.net, inference=False):
-            return self.bins.quantile(self.net(images.to(self.device)), quantile)
+            return torch.softmax(self.net(images.to(self.device)), dim=-1)
 
     def matcher(self, table: RayTable, fov: float | None = None, temperature: float | None = None) -> TableMatcher:
         """A matcher of this model's column depths against ``table`` (``fov`` degrees and likelihood
