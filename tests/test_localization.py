@@ -321,6 +321,19 @@ def test_training_step_runs_and_localize_restores_the_mode():
     both = model.depth_loss(logits, batches[0]["depth"])
     assert "bin_nll" not in plain and torch.allclose(both["loss"], plain["loss"] + 0.5 * both["bin_nll"])
     model.hparams.bin_weight = 0.0
+    # obstacle sensors: the columns nearer than the floor plan weigh more in the L1, and are logged apart
+    target = batches[0]["depth"]
+    plan = target + torch.tensor([0.0, 1.0] * 4)  # every second column sees something the plan does not show
+    model.hparams.obstacle_weight = 3.0
+    weighted = model.depth_loss(logits, target, plan)
+    error = (model.bins.expectation(logits) - target).abs()
+    w = 1 + 3.0 * (target < plan - 0.1).float()
+    torch.testing.assert_close(weighted["loss"] - plain["loss"], (w * error).sum() / w.sum() - error.mean())
+    torch.testing.assert_close(weighted["obstacle_l1"], error[:, 1::2].mean())
+    torch.testing.assert_close(weighted["depth_l1"], plain["depth_l1"])
+    with pytest.raises(ValueError, match="model.obstacle_weight"):
+        model.depth_loss(logits, target)  # no floor-plan depths: a localizer's data
+    model.hparams.obstacle_weight = 0.0
     table = build_table(*box_room(300, 50))
     model.train()
     images = batches[0]["image"]
@@ -352,6 +365,15 @@ def test_obstacle_depths_see_the_furniture_the_floor_plan_leaves_out(micro_world
     b = np.stack([trav[i]["depth"].numpy() for i in range(len(trav))])
     assert (b <= a + 0.02).all()  # furniture only ever comes before the walls
     assert (b < a - 0.3).mean() > 0.01  # and some columns look at it (2 % of them in this scene)
+    assert "plan_depth" not in plan[0]  # the obstacle sensor's frames carry the plan's depths beside theirs
+    np.testing.assert_array_equal(np.stack([trav[i]["plan_depth"].numpy() for i in range(len(trav))]), a)
+    torch.manual_seed(0)
+    mirrored = LocalizerFrames(micro_world, "val", image_size=32, columns=8, seed=0, depth_map="traversability",
+                               augment=True)
+    for i in range(len(mirrored)):  # mirrored together: each column's pair of depths still belongs together
+        s = mirrored[i]
+        assert {tuple(r) for r in np.stack([s["depth"], s["plan_depth"]], 1).round(4)} <= \
+            {tuple(r) for r in np.stack([b[i], a[i]], 1).round(4)}
     with pytest.raises(ValueError, match="data.depth_map"):
         LocalizerFrames(micro_world, "train", depth_map="walls")
 

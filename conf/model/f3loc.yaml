@@ -20,6 +20,8 @@ lr_schedule: constant     # constant (F3Loc) | cosine: decayed over the run to m
 min_lr_ratio: 0.0
 cosine_weight: 20.0       # loss = L1 + cosine_weight * (1 - cosine similarity)
 bin_weight: 0.0           #   + bin_weight * cross-entropy of the bins against the label (a likelihood; 0: F3Loc's loss)
+obstacle_weight: 0.0      # obstacle sensors: columns whose label is obstacle_margin metres nearer than the floor
+obstacle_margin: 0.1      #   plan's wall (furniture) weigh 1 + obstacle_weight in the L1 (data.depth_map=traversability)
 fov: ${oc.select:world.camera.fov,45.0}   # degrees; used when a batch or caller gives none
 ray_spacing: 5.0          # degrees between the rays matched against the table (a multiple of 360 / data.table_orientations; F3Loc: 10)
 num_rays: null            # odd; null = as many as the fov covers (9 at 45 deg and 5 deg apart; F3Loc: 11 at 10 deg)

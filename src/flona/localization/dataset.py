@@ -3,7 +3,8 @@
 Each sample is a dict: ``image`` (3, S, S) float32 (``prepare_image(square="crop")``), ``depth`` (N,)
 float32 metres (depth of N columns from the ground-truth pose: to the floor-plan walls, or with
 ``depth_map="traversability"`` to the nearest obstacle, furniture included, the labels of an obstacle
-sensor), ``pose`` (3,) float32
+sensor, which then also gets ``plan_depth`` (N,), the same columns' depth to the floor plan's walls: where
+``depth`` is nearer, the column sees what the plan leaves out), ``pose`` (3,) float32
 [x, y, yaw] (metres, radians; yaw = atan2(hy - y, hx - x)), ``fov`` () float32 degrees, ``scene`` str.
 """
 
@@ -68,7 +69,7 @@ class LocalizerFrames(Dataset):
         keep = np.random.default_rng(seed).permutation(len(index))[:max_frames]
         self.poses = np.concatenate(poses).astype(np.float32)[keep]  # (M, 3)
         self.index = [index[i] for i in keep]
-        self._casters: dict[str, RayCaster] = {}
+        self._casters: dict[tuple[str, str], RayCaster] = {}
 
     def _add_close_views(self, index: list, poses: list, per_scene: int, distance, seed: int) -> tuple[list, list]:
         """The index and pose lists with ``per_scene`` close views of every scene appended (trajectory id -1)."""
@@ -99,14 +100,19 @@ class LocalizerFrames(Dataset):
             raise ValueError(f"scene {name} has no camera metadata: set the localizer data's fov (degrees)")
         return float(fallback)
 
-    def caster(self, name: str) -> RayCaster:
-        """The ray caster of scene ``name`` on its ``depth_map`` (built once per process), reaching d_max at the
-        image edges."""
-        if name not in self._casters:
+    def caster(self, name: str, depth_map: str | None = None) -> RayCaster:
+        """The ray caster of scene ``name`` on ``depth_map`` (default: the labels'; built once per process),
+        reaching d_max at the image edges."""
+        depth_map = depth_map or self.depth_map
+        if (name, depth_map) not in self._casters:
             reach = self.d_max / np.cos(np.radians(self.fovs[name]) / 2) + 0.1
-            walls = self.reader.floor_plan(name) if self.depth_map == "floor_plan" else self.reader.trav_map(name)
-            self._casters[name] = RayCaster(walls, self.reader.map_frame(name), reach)
-        return self._casters[name]
+            walls = self.reader.floor_plan(name) if depth_map == "floor_plan" else self.reader.trav_map(name)
+            self._casters[name, depth_map] = RayCaster(walls, self.reader.map_frame(name), reach)
+        return self._casters[name, depth_map]
+
+    def _depths(self, name: str, pose: np.ndarray, depth_map: str) -> np.ndarray:
+        return floorplan_depths(self.caster(name, depth_map), pose[None].astype(np.float64), self.columns,
+                                self.fovs[name], self.d_min, self.d_max)[0]
 
     def __len__(self) -> int:
         return len(self.index)
@@ -115,23 +121,26 @@ class LocalizerFrames(Dataset):
         name, k, frame = self.index[i]
         pose = self.poses[i]
         frame_rgb = self.close_images[frame] if k < 0 else self.reader.frame(name, k, frame)
-        depth = floorplan_depths(self.caster(name), pose[None].astype(np.float64), self.columns, self.fovs[name],
-                                 self.d_min, self.d_max)[0]
+        depths = {"depth": self._depths(name, pose, self.depth_map)}
+        if self.depth_map == "traversability":
+            depths["plan_depth"] = self._depths(name, pose, "floor_plan")
         if self.augment:
-            frame_rgb, depth = self._augmented(frame_rgb, depth)
+            frame_rgb, depths = self._augmented(frame_rgb, depths)
         image = prepare_image(frame_rgb, self.image_size, square="crop")
-        return {"image": torch.from_numpy(image), "depth": torch.from_numpy(depth), "pose": torch.from_numpy(pose),
-                "fov": torch.tensor(self.fovs[name], dtype=torch.float32), "scene": name}
+        return {"image": torch.from_numpy(image), **{k: torch.from_numpy(v) for k, v in depths.items()},
+                "pose": torch.from_numpy(pose), "fov": torch.tensor(self.fovs[name], dtype=torch.float32),
+                "scene": name}
 
     @staticmethod
-    def _augmented(frame: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Colour gains of 0.7-1.3 per channel (and 0.8-1.2 overall), then a mirror half the time."""
+    def _augmented(frame: np.ndarray, depths: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Colour gains of 0.7-1.3 per channel (and 0.8-1.2 overall), then a mirror half the time (the (N,)
+        column depths reversed with it)."""
         g = torch.rand(5)  # torch's generator: seeded per worker by the loader, so runs repeat
         gains = (0.7 + 0.6 * g[:3].numpy()) * (0.8 + 0.4 * float(g[3]))
         frame = np.clip(frame.astype(np.float32) * gains, 0, 255).astype(np.uint8)
         if g[4] < 0.5:
-            frame, depth = frame[:, ::-1], depth[::-1]
-        return np.ascontiguousarray(frame), np.ascontiguousarray(depth)
+            frame, depths = frame[:, ::-1], {k: v[::-1] for k, v in depths.items()}
+        return np.ascontiguousarray(frame), {k: np.ascontiguousarray(v) for k, v in depths.items()}
 
 
 class LocalizerDataModule(L.LightningDataModule):

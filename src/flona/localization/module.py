@@ -26,7 +26,8 @@ from flona.networks.modes import evaluation_mode
 class F3LocLocalizer(L.LightningModule):
     """Column-depth network + loss L1 + ``cosine_weight`` x (1 - cosine similarity) + ``bin_weight`` x the
     bins' cross-entropy against the label split between its two nearest bins (a likelihood over depth, not
-    only its expectation; 0: off, F3Loc's loss) + table matching.
+    only its expectation; 0: off, F3Loc's loss) + table matching. Obstacle sensors: the L1 of columns that see
+    what the floor plan leaves out weighs ``1 + obstacle_weight`` (``depth_loss``).
 
     Network: ``backbone`` ... ``dropout`` (see ``ColumnDepthNet``); depth bins: ``num_bins`` uniform in
     d^``bin_exponent`` on [``d_min``, ``d_max``] metres; optimiser: Adam(``lr``, ``weight_decay``) with the
@@ -43,6 +44,7 @@ class F3LocLocalizer(L.LightningModule):
                  d_max: float = 15.0, bin_exponent: float = -0.2, embed_dim: int = 128, num_heads: int = 8,
                  dropout: float = 0.0, lr: float = 1e-3, weight_decay: float = 0.0, lr_schedule: str = "constant",
                  min_lr_ratio: float = 0.0, cosine_weight: float = 20.0, bin_weight: float = 0.0,
+                 obstacle_weight: float = 0.0, obstacle_margin: float = 0.1,
                  fov: float = 45.0, ray_spacing: float = 10.0, num_rays: int | None = None,
                  temperature: float = 40.0, val_localize_frames: int = 256, calibrate_temperature: bool = False):
         super().__init__()
@@ -54,6 +56,9 @@ class F3LocLocalizer(L.LightningModule):
             raise ValueError(f"model.temperature must be positive, got {temperature}")
         if not bin_weight >= 0:
             raise ValueError(f"model.bin_weight must be >= 0, got {bin_weight}")
+        if not obstacle_weight >= 0 or not obstacle_margin >= 0:
+            raise ValueError(f"model.obstacle_weight and model.obstacle_margin must be >= 0, got {obstacle_weight}, "
+                             f"{obstacle_margin}")
         check_lr_schedule(lr_schedule, "model.lr_schedule")
         self._val_pred: list[np.ndarray] = []
         self._val_gt: list[np.ndarray] = []
@@ -67,21 +72,37 @@ class F3LocLocalizer(L.LightningModule):
         """(B, 3, S, S) -> (B, N) expected floor-plan depth per column, metres (in the current mode)."""
         return self.bins.expectation(self.net(images))
 
-    def depth_loss(self, logits: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Loss terms of (B, N, K) depth-bin logits against (B, N) target depths (metres)."""
+    def depth_loss(self, logits: torch.Tensor, target: torch.Tensor,
+                   plan_depth: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Loss terms of (B, N, K) depth-bin logits against (B, N) target depths (metres). ``plan_depth``
+        (B, N) metres, the floor plan's depth of the same columns (obstacle-sensor data): the columns whose
+        target is more than ``obstacle_margin`` nearer see what the plan leaves out; their L1 weighs
+        ``1 + obstacle_weight`` (they are a few per cent of the columns, and the ones an obstacle sensor is
+        for) and is logged as ``obstacle_l1``."""
+        h = self.hparams
         pred = self.bins.expectation(logits)
         if pred.shape != target.shape:
             raise ValueError(f"predicted depths {tuple(pred.shape)} and labels {tuple(target.shape)} differ")
-        l1 = (pred - target).abs().mean()
+        error = (pred - target).abs()
+        l1, fit = error.mean(), error.mean()
+        terms = {}
+        if plan_depth is not None:
+            obstacle = target < plan_depth - h.obstacle_margin
+            weight = 1 + h.obstacle_weight * obstacle.float()
+            fit = (weight * error).sum() / weight.sum()
+            terms["obstacle_l1"] = error[obstacle].mean() if obstacle.any() else error.new_zeros(())
+        elif h.obstacle_weight > 0:
+            raise ValueError("model.obstacle_weight > 0 needs the floor plan's depths beside the labels: train on "
+                             "data.depth_map=traversability (+experiment=obstacle_depth)")
         cosine = F.cosine_similarity(pred, target, dim=-1).mean()
-        terms = {"loss": l1 + self.hparams.cosine_weight * (1 - cosine), "depth_l1": l1, "cosine": cosine}
+        terms.update(loss=fit + h.cosine_weight * (1 - cosine), depth_l1=l1, cosine=cosine)
         if self.hparams.bin_weight > 0:
             nll = -(self.bins.soft_labels(target) * torch.log_softmax(logits, -1)).sum(-1).mean()
             terms.update(loss=terms["loss"] + self.hparams.bin_weight * nll, bin_nll=nll)
         return terms
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        terms = self.depth_loss(self(batch["image"]), batch["depth"])
+        terms = self.depth_loss(self(batch["image"]), batch["depth"], batch.get("plan_depth"))
         for name, value in terms.items():
             self.log(f"train/{name}", value, prog_bar=name == "loss", batch_size=len(batch["depth"]))
         return terms["loss"]
@@ -92,7 +113,7 @@ class F3LocLocalizer(L.LightningModule):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         logits = self(batch["image"])  # Lightning runs validation in eval mode, without grad
         pred = self.bins.expectation(logits)
-        terms = self.depth_loss(logits, batch["depth"])
+        terms = self.depth_loss(logits, batch["depth"], batch.get("plan_depth"))
         for name, value in terms.items():
             self.log(f"val/{name}", value, prog_bar=name == "depth_l1", batch_size=len(pred), sync_dist=True)
         tables = self._table_source()
