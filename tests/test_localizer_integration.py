@@ -1,4 +1,5 @@
 import json
+from types import SimpleNamespace
 
 import lightning as L
 import numpy as np
@@ -363,6 +364,24 @@ def test_sensor_scores_by_hand():
     assert s["read_too_near"] == 25  # the wall of column 2, of the 4 columns with anything within 3 m
     with pytest.raises(ValueError, match="differ"):
         sensor_scores(pred[:, :3], truth, walls, 3.0, 0.3)
+    assert s["recall_by_kind"] is None  # no kinds given (official data)
+    pred[0, 1] = 4.0  # the sighting at 2.5 m missed: the chair's recall drops, the table's stays
+    kinds = np.array([["table", "chair", "other", "other", "other"]])
+    by_kind = sensor_scores(pred, truth, walls, 3.0, 0.3, kinds)["recall_by_kind"]
+    assert by_kind == {"chair": {"sightings": 1, "recall": 0.0}, "table": {"sightings": 1, "recall": 100.0}}
+
+
+def test_furniture_kinds_name_the_part_a_point_lies_on():
+    from flona.localization.obstacle_evaluation import furniture_kinds
+    from flona.scenes import Box, Part
+
+    table = Part("table_3", "furniture", (0, 0, 0, 1), [Box((1.0, 0.0, 0.7), (1.0, 0.6, 0.04)),
+                                                          Box((0.55, 0.25, 0.35), (0.05, 0.05, 0.7))])
+    chair = Part("chair_12", "furniture", (0, 0, 0, 1), [Box((-1.0, 0.0, 0.4), (0.4, 0.4, 0.04))])
+    wall = Part("walls_0", "wall", (0, 0, 0, 1), [Box((0.0, 2.0, 1.3), (4.0, 0.1, 2.6))])
+    scene = SimpleNamespace(parts=[wall, table, chair])
+    points = np.array([[1.2, 0.1], [0.52, 0.27], [-0.82, 0.0], [0.0, 2.0], [0.0, -1.0]])
+    assert furniture_kinds(scene, points).tolist() == ["table", "table", "chair", "other", "other"]
 
 
 class TraversabilityOracle(F3LocLocalizer):
@@ -396,5 +415,8 @@ def test_a_perfect_obstacle_sensor_scores_full_recall_and_no_false_sightings(mic
     assert abs(s["placement_error_m"]["median"]) < 1e-3 and metrics["depth_l1_m"] < 1e-3
     assert json.loads((tmp_path / "obstacle_sensor_metrics.json").read_text()) == metrics
     assert "recall of true sightings | 100.0" in (tmp_path / "obstacle_sensor.md").read_text()
+    by_kind = s["recall_by_kind"]  # the micro world names its parts: every true sighting is of a kind
+    assert by_kind and all(v["recall"] == 100 for v in by_kind.values())
+    assert sum(v["sightings"] for v in by_kind.values()) == s["true_sightings"] and "other" not in by_kind
     with pytest.raises(ValueError, match="no obstacle sensor"):
         evaluate_obstacle_sensor(TrainedLocalizer(sensor.model, size, TableSpec()), micro_world, tmp_path)

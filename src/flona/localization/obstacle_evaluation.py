@@ -16,7 +16,10 @@ column, over ``frames_per_scene`` seeded frames per scene:
   perfect depth camera read 0.15 m too near the route follower loses 21 points; readings 0.3 m too far cost
   nothing, docs/evaluation.md);
 - the signed placement error (network minus truth, metres along the ray) of true sightings also reported:
-  median and quartiles; the mean planar depth error (all columns, and columns with something within range).
+  median and quartiles; the mean planar depth error (all columns, and columns with something within range);
+- **recall by kind** of what each true sighting's ray meets first (chair, table, box, ...: the furniture
+  part's name without its number; generated scenes only, which name their parts in ``scene.json``): thin
+  parts (a table's top seen edge-on from the camera's height, legs) are the hardest to see.
 
 Outputs in ``out_dir``: ``obstacle_sensor_metrics.json`` and ``obstacle_sensor.md`` (also printed).
 """
@@ -33,6 +36,7 @@ from flona.io import atomic_write_json, atomic_write_text
 from flona.localization.checkpoint import TrainedLocalizer
 from flona.localization.evaluation import predict_depths, sample_frames
 from flona.planning.raycast import RayCaster, column_angles
+from flona.scenes import Scene
 
 RANGE_BANDS = (1.0, 2.0, 3.0)  # metres: recall of true sightings nearer than each
 PLACEMENT_TOLERANCES = (0.25, 0.5)  # metres along the ray
@@ -40,9 +44,10 @@ TOO_NEAR = 0.15  # metres along the ray: a reading this much short of the truth 
 
 
 def sensor_scores(pred: np.ndarray, truth: np.ndarray, walls: np.ndarray, seen_range: float,
-                  plan_margin: float) -> dict:
+                  plan_margin: float, kinds: np.ndarray | None = None) -> dict:
     """Per-column scores (module doc) of (P, N) predicted and true obstacle distances and floor-plan wall
-    distances, metres along the rays. Shares in %; None where a share has no columns."""
+    distances, metres along the rays; ``kinds`` (P, N): what each true ray meets first (``furniture_kinds``),
+    for the recall by kind. Shares in %; None where a share has no columns."""
     if not pred.shape == truth.shape == walls.shape:
         raise ValueError(f"predicted {pred.shape}, true {truth.shape} and wall {walls.shape} distances differ")
     said = sighting_mask(pred, walls, seen_range, plan_margin)
@@ -54,6 +59,10 @@ def sensor_scores(pred: np.ndarray, truth: np.ndarray, walls: np.ndarray, seen_r
 
     error = (pred - truth)[real & said]
     quartiles = np.percentile(error, [25, 50, 75]).tolist() if error.size else [None] * 3
+    by_kind = {}
+    for kind in sorted(set(kinds[real].tolist())) if kinds is not None else ():
+        of = real & (kinds == kind)
+        by_kind[kind] = {"sightings": int(of.sum()), "recall": share(said, of)}
     return {
         "columns": int(pred.size), "true_sightings": int(real.sum()), "plan_wall_columns": int(plan_wall.sum()),
         "recall": share(said, real),
@@ -64,7 +73,21 @@ def sensor_scores(pred: np.ndarray, truth: np.ndarray, walls: np.ndarray, seen_r
         "false_on_all": share(said, ~real),
         "read_too_near": share(pred < truth - TOO_NEAR, truth < seen_range),
         "placement_error_m": {"q25": quartiles[0], "median": quartiles[1], "q75": quartiles[2]},
+        "recall_by_kind": by_kind if kinds is not None else None,
     }
+
+
+def furniture_kinds(scene: Scene, points: np.ndarray, margin: float = 0.03) -> np.ndarray:
+    """(P,) kind of the furniture part whose footprint (a box's, grown by ``margin`` metres) holds each of
+    ``points`` ((P, 2) metres; the part's name without its trailing number), "other" where none does."""
+    kinds = np.full(len(points), "other", dtype=object)
+    for part in scene.parts:
+        if part.kind != "furniture":
+            continue
+        for box in part.boxes:
+            inside = np.all(np.abs(points - np.asarray(box.center[:2])) < np.asarray(box.size[:2]) / 2 + margin, 1)
+            kinds[inside & (kinds == "other")] = part.name.rsplit("_", 1)[0]
+    return kinds
 
 
 def _markdown(metrics: dict) -> str:
@@ -84,6 +107,8 @@ def _markdown(metrics: dict) -> str:
             ("placement error of true sightings, median [quartiles]", q_text),
             ("mean depth error, all columns / within range", f"{metrics['depth_l1_m']:.3f} / "
                                                                f"{metrics['depth_l1_in_range_m']:.3f} m")]
+    rows += [(f"recall, {kind} ({v['sightings']} sightings)", f(v["recall"]))
+             for kind, v in (s.get("recall_by_kind") or {}).items()]
     lines = [f"## Obstacle sensor: {metrics['root']} ({metrics['split']} scenes)", "", "| score | % |", "|---|---|",
              *(f"| {a} | {b} |" for a, b in rows), "",
              f"{metrics['frames']} frames ({metrics['frames_per_scene']} per scene at most), {s['columns']} columns, "
@@ -115,7 +140,7 @@ def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: s
     h = loc.model.hparams
     size = loc.image_size or 96
     rng = np.random.default_rng(int(seed))
-    preds, truths, walls, l1 = [], [], [], []
+    preds, truths, walls, l1, kinds = [], [], [], [], []
     for entry in entries:
         name = entry.name
         fov = float((reader.scene_meta(name) or {}).get("camera", {}).get("fov", h.fov))
@@ -128,6 +153,12 @@ def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: s
         rays = gt[:, 2:3] + angles[None]
         planar = predict_depths(loc, [reader.frame(name, k, i) for k, i in chosen], size, int(batch_size), quantile)
         truth = obstacles.cast(gt[:, :2], rays)
+        meta = reader.scene_meta(name) or {}
+        if "scene" in meta and kinds is not None:
+            hits = gt[:, None, :2] + np.minimum(truth, reach)[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
+            kinds.append(furniture_kinds(Scene.from_dict(meta["scene"]), hits.reshape(-1, 2)).reshape(truth.shape))
+        else:
+            kinds = None  # official data: no parts to name
         preds.append(planar / np.cos(angles)[None])
         truths.append(truth)
         walls.append(plan.cast(gt[:, :2], rays))
@@ -137,7 +168,8 @@ def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: s
                "scenes": [e.name for e in entries], "frames": int(len(pred)), "frames_per_scene": int(frames_per_scene),
                "seed": int(seed), "seen_range": seen_range, "plan_margin": plan_margin, "quantile": quantile,
                "depth_l1_m": float(l1.mean()), "depth_l1_in_range_m": float(l1[truth < seen_range].mean()),
-               "scores": sensor_scores(pred, truth, wall, seen_range, plan_margin)}
+               "scores": sensor_scores(pred, truth, wall, seen_range, plan_margin,
+                                       None if kinds is None else np.concatenate(kinds))}
     out_dir = Path(out_dir)
     text = _markdown(metrics)
     atomic_write_json(out_dir / "obstacle_sensor_metrics.json", metrics)
