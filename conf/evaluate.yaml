@@ -52,6 +52,8 @@ evaluation:
   num_samples: 2          # diffusion samples averaged per plan (the authors' code: 30; CPU-sized default: on the
   #                         same 240 pairs 2 gave the SR of 8, 91.7 % [87.5, 94.5], with GT pose and 88.3 [83.7, 91.8]
   #                         vs 86.2 [81.3, 90.0] % at 0.3 m of pose noise, in 0.68 of the time; evaluation_time.py)
+  sample_choice: mean     # mean: the samples averaged | clear (needs obstacles.sensor): the mean of those with the
+  #                         fewest waypoints past the free space the current frame shows (a robot radius short)
   policy_batch_size: 16   # the policy always runs on exactly this many observations (padded): its float
   #                         arithmetic, and so every trajectory, then does not depend on batch_size, on the
   #                         episodes sharing a round or on a resumption; keep it a multiple of 8 (the CPU

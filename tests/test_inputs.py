@@ -496,3 +496,57 @@ def test_loc_astar_with_bump_memory_plans_round_its_bump(two_rooms):
     assert np.abs(plain.plan([bumped])[0][:, 1] + 1.0).max() < 0.05  # the plain one drives on into it
     again = memory.plan([_observation(plan, frame, start, 0.0, goal, new_episode=True)])[0]
     assert np.allclose(again, plain.plan([first])[0])  # a new episode forgets
+
+
+def test_waypoints_beyond_the_free_space_a_frame_shows():
+    from flona.evaluation.route_memory import waypoints_beyond_view
+
+    angles = np.radians(np.linspace(20, -20, 9))  # 45 deg of view, x ahead, y to the left
+    seen = np.full(9, 3.0)
+    seen[4] = 1.0  # the middle column sees something 1 m ahead
+    ahead = np.stack([np.linspace(0.1, 1.6, 16), np.zeros(16)], -1)  # 0.1 m apart, straight ahead
+    aside = np.stack([np.linspace(0.1, 1.6, 16), np.linspace(0.0, 1.0, 16)], -1)  # bearing 32 deg: out of view
+    counts = waypoints_beyond_view(np.stack([ahead, aside]), angles, seen, margin=0.2)
+    assert counts.tolist() == [8, 0]  # ahead: 0.9 m on (past a margin short of 1 m); aside: never in view
+    assert waypoints_beyond_view(ahead[None], angles, np.full(9, 3.0), 0.2).tolist() == [0]
+
+
+def test_flodiff_agent_keeps_the_samples_that_stay_in_the_free_space(two_rooms):
+    """Two samples split round a box 1.2 m ahead that the oracle sensor sees: the mean of both runs into it,
+    sample_choice=clear keeps the one that goes round; without a sensor it is refused."""
+    from flona.evaluation.route_memory import OracleObstacles
+
+    plan, frame = two_rooms
+    trav = plan.copy()
+    box = frame.world_to_index(np.array([[-1.6, -1.3], [-1.3, -0.7]]))
+    trav[box[0][0]:box[0][1], box[1][0]:box[1][1]] = 0  # x in [-1.6, -1.3], y in [-1.3, -0.7]
+    steps = torch.linspace(0.045, 1.44, 32)
+    straight = torch.stack([steps, torch.zeros(32)], -1)
+    round_left = torch.stack([steps, 0.6 * torch.clamp(steps / 0.8, max=1.0)], -1)  # 0.6 m to the left
+
+    class SplitPolicy(torch.nn.Module):
+        inputs_cfg, plan_token_source = RELATIVE, "plan"
+
+        def encode_frames(self, frames):
+            return frames.mean(dim=(2, 3))
+
+        def encode_floor_plan(self, floor_plan):
+            return floor_plan.mean(dim=(2, 3))
+
+        def predict_action_chunk(self, batch, num_samples=1, generator=None, frame="robot", average=True):
+            samples = torch.stack([straight, round_left]).expand(len(batch["yaw"]), 2, 32, 2)
+            return samples.mean(1) if average else samples
+
+    sensor = OracleObstacles({"A_0": (trav, frame)}, fov=45.0, columns=40, max_range=3.0)
+    start, goal = np.array([-2.8, -1.0]), np.array([-0.4, -1.0])
+    obs = dataclasses.replace(_observation(plan, frame, start, 0.0, goal, new_episode=True),
+                              image=np.zeros((32, 32, 3), np.uint8))
+    plans = {choice: FloDiffAgent(SplitPolicy(), context_size=0, image_size=32, num_samples=2, policy_batch_size=8,
+                                  sensor=sensor, sample_choice=choice).plan([obs])[0]
+             for choice in ("mean", "clear")}
+    np.testing.assert_allclose(plans["mean"] - start, ((straight + round_left) / 2).numpy(), atol=1e-6)
+    np.testing.assert_allclose(plans["clear"] - start, round_left.numpy(), atol=1e-6)
+    with pytest.raises(ValueError, match="evaluation.obstacles.sensor"):
+        FloDiffAgent(SplitPolicy(), image_size=32, sample_choice="clear")
+    with pytest.raises(ValueError, match="evaluation.sample_choice"):
+        FloDiffAgent(SplitPolicy(), image_size=32, sensor=sensor, sample_choice="best")

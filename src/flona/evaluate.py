@@ -69,7 +69,8 @@ def make_agent(cfg: DictConfig, bench=None):
                         policy_batch_size=int(ev.policy_batch_size),
                         restart_after_turn=bool(ev.restart_context_after_turn),
                         bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
-                        look_first_view=ev.look_first_view, sighting=_sighting_options(ev.obstacles))
+                        look_first_view=ev.look_first_view, sighting=_sighting_options(ev.obstacles),
+                        sample_choice=str(ev.sample_choice), clear_margin=float(cfg.rollout.robot_radius))
 
 
 def _sighting_options(obstacles: DictConfig) -> dict:
@@ -84,7 +85,8 @@ def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
               "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
               **{k: OmegaConf.to_container(cfg.evaluation[k]) if k == "obstacles" else cfg.evaluation[k]
                  for k in ("num_samples", "policy_batch_size", "restart_context_after_turn", "sampler",
-                           "diffusion_steps", "bump_radius", "bump_weight", "obstacles", "look_first_view")}}
+                           "diffusion_steps", "bump_radius", "bump_weight", "obstacles", "look_first_view",
+                           "sample_choice")}}
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):

@@ -15,7 +15,7 @@ import torch
 from scipy import ndimage
 
 from flona.data.inputs import InputConfig, PolicyInputs
-from flona.evaluation.route_memory import ObstacleSensor, RouteMemory, bump_position
+from flona.evaluation.route_memory import ObstacleSensor, RouteMemory, bump_position, waypoints_beyond_view
 from flona.evaluation.rollout import Observation
 from flona.networks.modes import evaluation_mode
 from flona.planning.grid import GridRegions, PlanningGrid, free_space
@@ -147,6 +147,7 @@ class RouteAgent:
         self.frames_between = self.memory.frames_between
         self.uses_images = bool(getattr(sensor, "uses_images", False))
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
+        self.sample_choice, self.clear_margin = sample_choice, float(clear_margin)
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:
         from flona.policies.priors import rotate, route_reference
@@ -185,6 +186,11 @@ class FloDiffAgent:
     ``bump_radius`` > 0 (bumps) and a ``sensor`` (sightings; ``sighting``: ``RouteMemory``'s keyword
     options for them) give route-cue policies a ``RouteMemory``.
 
+    ``sample_choice``: ``mean`` averages the ``num_samples`` chunks; ``clear`` (needs a ``sensor``) averages
+    only those with the fewest waypoints past the free space the current frame shows
+    (``waypoints_beyond_view``, ``clear_margin`` metres short of what each column saw): where the samples
+    split round an obstacle, the mean of both sides would run into it.
+
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
     and the policy always runs on batches of exactly ``policy_batch_size`` rows: the plans on observations
     (the last batch padded with copies of the last observation) and the encoders on the new frames (the
@@ -201,7 +207,12 @@ class FloDiffAgent:
                  device: torch.device | str | None = None, policy_batch_size: int = 16,
                  restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0,
                  sensor: ObstacleSensor | None = None, look_first_view: float | None = None,
-                 sighting: dict | None = None):
+                 sighting: dict | None = None, sample_choice: str = "mean", clear_margin: float = 0.18):
+        if sample_choice not in ("mean", "clear"):
+            raise ValueError(f"evaluation.sample_choice must be 'mean' or 'clear', got {sample_choice!r}")
+        if sample_choice == "clear" and sensor is None:
+            raise ValueError("evaluation.sample_choice=clear reads the free space from an obstacle sensor: set "
+                             "evaluation.obstacles.sensor")
         if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
@@ -214,6 +225,7 @@ class FloDiffAgent:
         self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, **(sighting or {}))
         self.frames_between = self.memory.frames_between
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
+        self.sample_choice, self.clear_margin = sample_choice, float(clear_margin)
         self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames
         self._plan_tokens: dict[str, torch.Tensor] = {}  # scene -> (d_model,) floor-plan token
 
@@ -293,7 +305,10 @@ class FloDiffAgent:
                 batch = {key: v[start:start + k].to(device) for key, v in inputs.items()}
                 generators = [torch.Generator().manual_seed(s) for s in seeds[start:start + k]]
                 local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples,
-                                                         generator=generators, frame="robot")
+                                                         generator=generators, frame="robot",
+                                                         average=self.sample_choice == "mean")
+                if self.sample_choice == "clear":
+                    local = self._clear_mean(local, observations[start:start + k])
                 # placed at the pose the agent was given, so that the rollout executes exactly the
                 # robot-frame motion (for Naive-FloDiff, whose own pose estimate differs, too)
                 chunks.append(rotate(local, batch["yaw"]) + batch["position"][:, None])
@@ -305,6 +320,20 @@ class FloDiffAgent:
             half = np.radians(self.look_first_view) / 2
             plans = [look_first(p, o.position, o.yaw, half) for p, o in zip(plans, observations)]
         return plans
+
+    def _clear_mean(self, samples: torch.Tensor, observations: list[Observation]) -> torch.Tensor:
+        """(k, S, H, 2) robot-frame samples -> (k, H, 2): per row the mean of the samples with the fewest
+        waypoints past the current frame's free space (all of them for padding rows and unread frames)."""
+        rows = []
+        for i in range(len(samples)):
+            reading = self.memory.reading(observations[i].key) if i < len(observations) else None
+            keep = torch.ones(samples.shape[1], dtype=torch.bool)
+            if reading is not None:
+                beyond = waypoints_beyond_view(samples[i].detach().cpu().numpy(), self.memory.sensor.angles,
+                                               reading, self.clear_margin)
+                keep = torch.from_numpy(beyond == beyond.min())
+            rows.append(samples[i, keep.to(samples.device)].mean(0))
+        return torch.stack(rows)
 
     def forget(self, key: int) -> None:
         self._tokens.pop(key, None)

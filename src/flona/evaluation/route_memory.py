@@ -151,6 +151,19 @@ def _sensor_layout(trained) -> tuple:
     return (int(h.num_columns), float(h.fov), trained.image_size, len(b), b.d_min, b.d_max, b.exponent)
 
 
+def waypoints_beyond_view(samples: np.ndarray, angles: np.ndarray, distances: np.ndarray,
+                          margin: float) -> np.ndarray:
+    """(S,) how many of each sample's waypoints ((S, H, 2) robot frame, metres, x ahead) lie in the camera's
+    view (between its outer columns' ``angles``, radians) no nearer than ``margin`` metres short of what the
+    nearest column saw (``distances`` (N,) metres along the rays): past the free space the frame shows."""
+    samples = np.asarray(samples, float)
+    bearing = np.arctan2(samples[..., 1], samples[..., 0])
+    reach = np.hypot(samples[..., 0], samples[..., 1])
+    column = np.abs(bearing[..., None] - angles).argmin(-1)  # (S, H)
+    in_view = (bearing >= angles.min()) & (bearing <= angles.max())
+    return (in_view & (reach > distances[column] - margin)).sum(-1)
+
+
 def bump_position(obs: Observation, ahead: float) -> np.ndarray | None:
     """(2,) world metres of the bump ``obs`` reports, ``ahead`` metres from the robot along the blocked step's
     bearing; None when it reports none (no recovery turn, or no bearing)."""
@@ -184,6 +197,7 @@ class RouteMemory:
         self._passes: dict[int, np.ndarray] = {}  # episode -> (n,) frames whose rays passed through each cell
         self._costs: dict[int, np.ndarray] = {}  # episode -> (n,) the penalty its route grid was built with
         self._grids: dict[int, RouteGrid] = {}
+        self._readings: dict[int, np.ndarray] = {}  # episode -> (N,) the sensor's reading of its current frame
 
     @property
     def active(self) -> bool:
@@ -213,6 +227,7 @@ class RouteMemory:
                 passes = self._passes.setdefault(obs.key, np.zeros(len(base.cells), np.int32))
                 for view in seen_by:
                     distances = next(sightings)
+                    self._readings[obs.key] = distances  # the last view is the observation's own frame
                     points = self.inputs.sightings(obs.scene, obs.floor_plan, obs.map_frame,
                                                    np.array([[*view.position, view.yaw]]), self.sensor.angles,
                                                    distances[None])
@@ -248,10 +263,16 @@ class RouteMemory:
         return [*(replace(obs, position=np.asarray(pose[:2], np.float64), yaw=float(pose[2]), image=frame)
                   for pose, frame in earlier), obs]
 
+    def reading(self, key: int) -> np.ndarray | None:
+        """(N,) metres along ``sensor.angles``: the sensor's distances in episode ``key``'s current frame (None
+        before its first plan or without a sensor)."""
+        return self._readings.get(key)
+
     def bumps(self, key: int) -> list[np.ndarray]:
         """(2,) world metres of each bump of episode ``key`` so far."""
         return self._bumps.get(key, [])
 
     def forget(self, key: int) -> None:
-        for store in (self._bumps, self._marks, self._views, self._passes, self._costs, self._grids):
+        for store in (self._bumps, self._marks, self._views, self._passes, self._costs, self._grids,
+                      self._readings):
             store.pop(key, None)
