@@ -147,7 +147,6 @@ class RouteAgent:
         self.frames_between = self.memory.frames_between
         self.uses_images = bool(getattr(sensor, "uses_images", False))
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
-        self.sample_choice, self.clear_margin = sample_choice, float(clear_margin)
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:
         from flona.policies.priors import rotate, route_reference
