@@ -303,11 +303,13 @@ class FloDiffAgent:
             for start in range(0, n + pad, k):
                 batch = {key: v[start:start + k].to(device) for key, v in inputs.items()}
                 generators = [torch.Generator().manual_seed(s) for s in seeds[start:start + k]]
-                local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples,
-                                                         generator=generators, frame="robot",
-                                                         average=self.sample_choice == "mean")
                 if self.sample_choice == "clear":
-                    local = self._clear_mean(local, observations[start:start + k])
+                    local = self._clear_mean(self.policy.predict_action_chunk(
+                        batch, num_samples=self.num_samples, generator=generators, frame="robot", average=False),
+                        observations[start:start + k])
+                else:
+                    local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples,
+                                                             generator=generators, frame="robot")
                 # placed at the pose the agent was given, so that the rollout executes exactly the
                 # robot-frame motion (for Naive-FloDiff, whose own pose estimate differs, too)
                 chunks.append(rotate(local, batch["yaw"]) + batch["position"][:, None])

@@ -70,11 +70,11 @@ class DepthCameraObstacles:
 
     def __init__(self, scenes: dict[str, Scene], camera: CameraConfig, columns: int = 40,
                  band: tuple[float, float] = (0.15, 1.70), max_range: float = 10.0):
+        self._worlds = {}  # scene -> SimWorld: one each, as a batch's episodes come from several scenes
         if not 0 <= band[0] < band[1]:
             raise ValueError(f"evaluation.obstacles.band must be [low, high] metres with 0 <= low < high, got {band}")
         self.scenes, self.camera, self.band, self.max_range = scenes, camera, tuple(band), float(max_range)
         self.angles = column_angles(columns, camera.fov)
-        self._worlds = {}  # scene -> SimWorld: one each, as a batch's episodes come from several scenes
 
     def _render(self, o: Observation) -> np.ndarray:
         from flona.sim.world import SimWorld  # pybullet only where depth is rendered
