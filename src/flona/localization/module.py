@@ -84,7 +84,7 @@ class F3LocLocalizer(L.LightningModule):
         if pred.shape != target.shape:
             raise ValueError(f"predicted depths {tuple(pred.shape)} and labels {tuple(target.shape)} differ")
         error = (pred - target).abs()
-        l1, fit = error.mean(), error.mean()
+        l1 = fit = error.mean()
         terms = {}
         if plan_depth is not None:
             obstacle = target < plan_depth - h.obstacle_margin

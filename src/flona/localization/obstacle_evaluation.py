@@ -18,8 +18,8 @@ column, over ``frames_per_scene`` seeded frames per scene:
 - the signed placement error (network minus truth, metres along the ray) of true sightings also reported:
   median and quartiles; the mean planar depth error (all columns, and columns with something within range);
 - **recall by kind** of what each true sighting's ray meets first (chair, table, box, ...: the furniture
-  part's name without its number; generated scenes only, which name their parts in ``scene.json``): thin
-  parts (a table's top seen edge-on from the camera's height, legs) are the hardest to see.
+  part's name without its number; generated scenes only, which name their parts in ``scene.json``): whether
+  some kind (a table's top, seen almost edge-on from the camera's height) is missed more than the others.
 
 Outputs in ``out_dir``: ``obstacle_sensor_metrics.json`` and ``obstacle_sensor.md`` (also printed).
 """
@@ -143,7 +143,8 @@ def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: s
     preds, truths, walls, l1, kinds = [], [], [], [], []
     for entry in entries:
         name = entry.name
-        fov = float((reader.scene_meta(name) or {}).get("camera", {}).get("fov", h.fov))
+        meta = reader.scene_meta(name) or {}
+        fov = float(meta.get("camera", {}).get("fov", h.fov))
         angles = column_angles(int(h.num_columns), fov)
         reach = float(h.d_max) / np.cos(np.radians(fov) / 2) + 0.1
         frame = reader.map_frame(name)
@@ -153,7 +154,6 @@ def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: s
         rays = gt[:, 2:3] + angles[None]
         planar = predict_depths(loc, [reader.frame(name, k, i) for k, i in chosen], size, int(batch_size), quantile)
         truth = obstacles.cast(gt[:, :2], rays)
-        meta = reader.scene_meta(name) or {}
         if "scene" in meta and kinds is not None:
             hits = gt[:, None, :2] + np.minimum(truth, reach)[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
             kinds.append(furniture_kinds(Scene.from_dict(meta["scene"]), hits.reshape(-1, 2)).reshape(truth.shape))
