@@ -2,11 +2,14 @@
 fused frames, filter step.
 
     python benchmarks/localization_speed.py [--seeds 2] [--fov 45 90] [--orientations 72] [--fuse 6] [--repeats 20]
+                                           [--matching l1|bins]
 
 For each generated scene (every size class, ``--seeds`` seeds) prints its size, the valid table cells,
 the table build time (distance transform + ray casting, no cache) and the median milliseconds of a
 single-frame localization, of ``--fuse`` frames matched together (``TableMatcher.localize_fused``) and of a
-histogram-filter step (motion + likelihood + normalisation) per fov.
+histogram-filter step (motion + likelihood + normalisation) per fov; ``--matching bins`` matches each column's
+depth-bin distribution (``model.matching=bins``: 128 bins, a Gaussian of two bins spread round the exact depth)
+instead of its depth.
 Targets on a 2-core CPU: build < 2 s for a ~10 x 10 m scene, localization and filter step < 50 ms.
 """
 
@@ -18,7 +21,9 @@ import time
 import numpy as np
 
 from flona.config import compose, to_dataclass
-from flona.localization import HistogramFilter, RayCaster, TableMatcher, build_table, floorplan_depths
+import torch
+
+from flona.localization import DepthBins, HistogramFilter, RayCaster, TableMatcher, build_table, floorplan_depths
 from flona.scenes import FurnitureConfig, LayoutConfig, floor_plan, generate_scene, map_frame_for
 from flona.scenes.layout import SIZE_CLASSES
 
@@ -32,6 +37,13 @@ def median_ms(fn, repeats: int) -> float:
     return 1e3 * float(np.median(times))
 
 
+def observed_bins(bins: DepthBins, depths: np.ndarray) -> np.ndarray:
+    """(N, K) bin probabilities: a Gaussian in the bins' spacing, two bins wide, round each of the (N,) depths."""
+    at = bins.soft_labels(torch.from_numpy(depths).double()).numpy().argmax(-1)
+    probs = np.exp(-0.5 * ((np.arange(len(bins))[None] - at[:, None]) / 2.0) ** 2)
+    return probs / probs.sum(-1, keepdims=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default="small", help="world preset whose layout settings are used")
@@ -42,7 +54,9 @@ def main() -> None:
     parser.add_argument("--spacing", type=float, default=5.0, help="degrees between matched rays (model.ray_spacing)")
     parser.add_argument("--fuse", type=int, default=6, help="frames matched together (localization.fuse_frames)")
     parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--matching", choices=("l1", "bins"), default="l1", help="model.matching")
     args = parser.parse_args()
+    bins = DepthBins()
     world = compose("generate", [f"world={args.world}"]).world
     layout = to_dataclass(LayoutConfig, world.layout, "world.layout")
     furniture = to_dataclass(FurnitureConfig, world.furniture, "world.furniture")
@@ -61,10 +75,12 @@ def main() -> None:
             fp = scene.layout.footprint
             row = f"{scene.name:<16} {fp.width:5.1f}x{fp.height:<5.1f} {int(table.valid.sum()):>6} {build:>8.2f} "
             for fov in args.fov:
-                matcher = TableMatcher(table, fov, args.columns, args.spacing)
+                matcher = TableMatcher(table, fov, args.columns, args.spacing, bin_edges=bins.edges)
                 pose = np.array([[rng.uniform(fp.x0 + 0.5, fp.x1 - 0.5), rng.uniform(fp.y0 + 0.5, fp.y1 - 0.5),
                                   rng.uniform(-np.pi, np.pi)]])
                 depths = floorplan_depths(caster, pose, args.columns, fov)[0]
+                if args.matching == "bins":
+                    depths = observed_bins(bins, depths)
                 matcher.localize(depths)  # first call gathers the table windows for this fov
                 single = median_ms(lambda: matcher.localize(depths), args.repeats)
                 frames = np.repeat(depths[None], args.fuse, 0)

@@ -157,6 +157,57 @@ def test_single_frame_localization_with_perfect_depths():
         TableMatcher(table, 45.0, num_rays=11)
 
 
+def test_bin_likelihood_matching_localizes_and_weighs_sure_columns_more():
+    fp, frame = asymmetric_room()
+    table = build_table(fp, frame, n_orientations=72)
+    caster = RayCaster(fp, frame, max_range=20.0)
+    bins = DepthBins(128, 0.1, 15.0, -0.2)
+    matcher = TableMatcher(table, 45.0, num_columns=40, ray_spacing=5.0, bin_edges=bins.edges)  # 9 rays
+    pose = np.array([-2.5, -1.0, np.radians(30)])  # a view no other pose repeats within the bins' width
+    depths = floorplan_depths(caster, pose[None], 40, 45.0)[0]
+    sharp = bins.soft_labels(torch.from_numpy(depths).double()).numpy()  # (40, 128): the exact depths as bins
+    dist, dyaw = pose_errors(matcher.localize(sharp)[None], pose[None])
+    assert dist[0] < 0.15 and dyaw[0] < 11
+    cost = matcher.cost(sharp)
+    assert cost.shape == table.shape and np.isinf(cost[~table.valid]).all()
+    r, c = table.nearest_cell(pose[:2])
+    o = round(pose[2] / table.orientation_step) % 72
+    # by hand at the true pose: each ray's mixture of its columns, floored, per bin
+    rays = (1 - matcher.floor) * (matcher._interp @ sharp) + matcher.floor / 128
+    scales = np.cos(matcher.ray_angles)
+    table_rays = table.depths[r, c, [(o + k) % 72 for k in matcher.offsets]]
+    which = np.searchsorted(bins.edges[1:-1], table_rays * scales)
+    by_hand = -np.log(rays[np.arange(len(rays)), which]).sum()
+    assert np.isclose(cost[r, c, o], by_hand, rtol=1e-4)
+    # a column made unsure (uniform) costs less where it is wrong than a sharp wrong one
+    wrong = sharp.copy()
+    wrong[15:25] = bins.soft_labels(torch.full((10,), 0.5, dtype=torch.float64)).numpy()
+    unsure = sharp.copy()
+    unsure[15:25] = 1.0 / 128
+    assert matcher.cost(unsure)[r, c, o] < matcher.cost(wrong)[r, c, o]
+    # the fused cost of one frame is its own cost; the filter takes bin observations too
+    assert np.allclose(matcher.fused_cost(sharp[None], np.zeros((1, 3))), cost)
+    filt = HistogramFilter(matcher)
+    assert filt.step(sharp).shape == (3,)
+    with pytest.raises(ValueError, match="bin probabilities"):
+        matcher.cost(sharp[:, :64])
+    with pytest.raises(ValueError, match="bin_edges"):
+        TableMatcher(table, 45.0).cost(sharp)
+
+
+def test_binned_windows_mark_rays_at_the_max_range():
+    fp, frame = box_room()
+    table = build_table(fp, frame, max_range=1.5)  # the room's walls lie 0.1 .. 2.8 m away: many rays truncated
+    edges = np.array([0.1, 0.5, 1.0, 2.0])
+    index = table.binned_windows((0, 1), np.ones(2), edges)
+    _, windows = table.windows((0, 1))
+    assert index.dtype == np.int16 and index.shape == windows.shape
+    assert ((index == 3) == (windows >= 1.5 * (1 - 1e-6))).all()
+    near = windows < 0.5
+    assert (index[near] == 0).all() and (index[(windows >= 1.0) & (windows < 1.5)] == 2).all()
+    assert table.binned_windows((0, 1), np.ones(2), edges) is index  # cached
+
+
 def test_histogram_filter_converges_with_perfect_depths():
     fp, frame = asymmetric_room()
     table = build_table(fp, frame)
@@ -204,7 +255,7 @@ def test_fused_frames_are_matched_at_the_current_pose():
             [np.cos(current[2]), np.sin(current[2])]))), current[2] + np.radians(10)]))
     depths = floorplan_depths(caster, np.stack(poses), 40, 45.0)
     relative = np.stack([relative_motion(current, p) for p in poses])
-    fused = matcher.fused_l1(depths, relative)
+    fused = matcher.fused_cost(depths, relative)
     r, c = table.nearest_cell(current[:2])
     o = round(current[2] / table.orientation_step) % 36
     # the fused L1 at the true pose is each frame's L1 at its own true pose
@@ -214,7 +265,7 @@ def test_fused_frames_are_matched_at_the_current_pose():
     dist, dyaw = pose_errors(matcher.localize_fused(depths, relative)[None], current[None])
     assert dist[0] < 0.15 and dyaw[0] < 6
     with pytest.raises(ValueError, match="relative poses"):
-        matcher.fused_l1(depths, relative[:2])
+        matcher.fused_cost(depths, relative[:2])
 
 
 def _exact_depth_calibration(table, caster, fov, rng, noise=0.0, n=48):
@@ -344,6 +395,22 @@ def test_training_step_runs_and_localize_restores_the_mode():
     # poses are not compared, since argmax ties in a symmetric room may break either way
     batched, single = model.predict_depths_eval(images), model.predict_depths_eval(images[:1])
     assert model.net.training and torch.allclose(single[0], batched[0], atol=1e-5)
+
+
+def test_bin_matching_model_hands_the_matcher_its_distributions():
+    torch.manual_seed(0)
+    model = tiny_model(matching="bins", ray_spacing=5.0).eval()
+    images = torch.randn(3, 3, 32, 32)
+    seen = model.observations_eval(images)
+    assert seen.shape == (3, 8, 16) and np.allclose(seen.sum(-1), 1.0, atol=1e-5)
+    table = build_table(*box_room(300, 50), n_orientations=72)
+    matcher = model.matcher(table)
+    assert np.allclose(matcher.cost(seen[0]), matcher.bin_nll(seen[0]))
+    assert model.localize(images, table).shape == (3, 3)
+    depths = tiny_model(ray_spacing=5.0).eval().observations_eval(images)
+    assert depths.shape == (3, 8)  # matching=l1: the expected depths
+    with pytest.raises(ValueError, match="model.matching"):
+        tiny_model(matching="laplace")
 
 
 def test_cosine_learning_rate_decays_over_the_run_and_unknown_schedules_are_refused():

@@ -25,6 +25,8 @@ obstacle_margin: 0.1      #   plan's wall (furniture) weigh 1 + obstacle_weight 
 fov: ${oc.select:world.camera.fov,45.0}   # degrees; used when a batch or caller gives none
 ray_spacing: 5.0          # degrees between the rays matched against the table (a multiple of 360 / data.table_orientations; F3Loc: 10)
 num_rays: null            # odd; null = as many as the fov covers (9 at 45 deg and 5 deg apart; F3Loc: 11 at 10 deg)
+matching: l1              # l1: the expected depths' ray L1 (F3Loc) | bins: the table's depths' negative log-likelihood
+#                           under each column's bin distribution (per-column uncertainty; train with bin_weight > 0)
 temperature: 40.0         # likelihood exp(-L1 / temperature), L1 in metres (F3Loc's value)
 calibrate_temperature: true  # replace it by the value that best predicts the validation frames' poses
 val_localize_frames: 256  # frames localized per validation epoch for the recall metrics (0 = off)

@@ -178,13 +178,13 @@ class LocalizerPose:
                 raise ValueError(f"expected (R, R, 3) uint8 frames, got {frame.dtype} {frame.shape}")
         batch = torch.from_numpy(np.stack([prepare_image(np.asarray(f), self.image_size, square="crop")
                                            for _, f in views]))
-        depths = self.localizer.model.predict_depths_eval(batch).float().cpu().numpy()
+        seen = self.localizer.model.observations_eval(batch)  # column depths or their bin distributions
         if self.mode == "single":
-            pose = self._matcher.localize(depths[-1])
+            pose = self._matcher.localize(seen[-1])
         elif self.mode == "fused":
-            pose = self._fused(np.array([true_x, true_y, true_yaw], dtype=np.float64), depths[-1])
+            pose = self._fused(np.array([true_x, true_y, true_yaw], dtype=np.float64), seen[-1])
         else:
-            for (true, _), d in zip(views, depths):
+            for (true, _), d in zip(views, seen):
                 true = np.asarray(true, dtype=np.float64)
                 odometry = None if self._previous is None else self._odometry(self._previous, true)
                 pose = self._filter.step(d, odometry)
@@ -192,12 +192,12 @@ class LocalizerPose:
         self._previous = np.array([true_x, true_y, true_yaw], dtype=np.float64)
         return float(pose[0]), float(pose[1]), float(pose[2])
 
-    def _fused(self, true: np.ndarray, depths: np.ndarray) -> np.ndarray:
-        """Fused mode: the pose that best explains ``depths`` (N,) and those kept of the last estimates, placed by
-        dead reckoning on the (possibly noisy) odometry."""
+    def _fused(self, true: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """Fused mode: the pose that best explains the observation ``seen`` and those kept of the last estimates,
+        placed by dead reckoning on the (possibly noisy) odometry."""
         here = true if self._previous is None else apply_motion(self._kept[-1][0],
                                                                  self._odometry(self._previous, true))
-        self._kept = [*self._kept, (here, depths)][-self.fuse_frames:]
+        self._kept = [*self._kept, (here, seen)][-self.fuse_frames:]
         relative = np.stack([relative_motion(here, pose) for pose, _ in self._kept])
         return self._matcher.localize_fused(np.stack([d for _, d in self._kept]), relative)
 

@@ -33,6 +33,14 @@ class DepthBins:
     def __len__(self) -> int:
         return len(self.centres)
 
+    @property
+    def edges(self) -> np.ndarray:
+        """(K + 1,) float64 metres, increasing: the bins' bounds, halfway between centres in d^exponent,
+        d_min and d_max outermost."""
+        u = self.centres.astype(np.float64) ** self.exponent
+        inner = ((u[:-1] + u[1:]) / 2) ** (1.0 / self.exponent)
+        return np.concatenate([[self.d_min], inner, [self.d_max]])
+
     def expectation(self, logits: torch.Tensor) -> torch.Tensor:
         """(..., K) logits -> (...) expected depth in metres under their softmax."""
         return self.mean_of(torch.softmax(self._checked(logits), dim=-1))

@@ -5,7 +5,7 @@
   floor (the table's valid cells inside the outer walls, any orientation): the chance level.
 - Fused recall: each of those frames matched together with up to ``fuse_frames`` - 1 earlier frames of its
   trajectory, ``fuse_spacing`` frames apart, at their known relative poses (the robot's odometry; see
-  ``filter.TableMatcher.fused_l1``): what a robot that remembers its last few views gets from one match.
+  ``filter.TableMatcher.fused_cost``): what a robot that remembers its last few views gets from one match.
 - The error budget: the same matching and filter fed the exact floor-plan depths of each frame's true pose
   (the oracle), with the likelihood temperature calibrated for exact depths on the single frames. The
   oracle is what a perfect depth network would reach with this camera, table and filter;
@@ -88,9 +88,27 @@ def predict_depths(loc: TrainedLocalizer, images: list[np.ndarray], size: int, b
                    quantile: float | None = None) -> np.ndarray:
     """(N, num_columns) float64 metres: the network's column depths of uint8 frames, in eval mode (the bins'
     expectation, or their ``quantile``)."""
-    out = [loc.model.column_depths_eval(prepare_images(images[i:i + batch_size], size, square="crop"), quantile)
-           for i in range(0, len(images), batch_size)]
-    return torch.cat(out).double().cpu().numpy()
+    return torch.cat([loc.model.column_depths_eval(batch, quantile) for batch in _batches(images, size, batch_size)]
+                     ).double().cpu().numpy()
+
+
+def predict_observations(loc: TrainedLocalizer, images: list[np.ndarray], size: int,
+                         batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The network's expected column depths (N, num_columns) float64 metres of uint8 frames and what its
+    matcher reads of them (``F3LocLocalizer.observations``), from one pass in eval mode."""
+    h = loc.model.hparams
+    if h.matching == "l1":
+        depths = predict_depths(loc, images, size, batch_size) if images else np.empty((0, h.num_columns))
+        return depths, depths
+    if not images:
+        return np.empty((0, h.num_columns)), np.empty((0, h.num_columns, len(loc.model.bins)))
+    probs = torch.cat([loc.model.column_bins_eval(batch) for batch in _batches(images, size, batch_size)])
+    return loc.model.bins.mean_of(probs).double().cpu().numpy(), loc.model.observations(probs)
+
+
+def _batches(images: list[np.ndarray], size: int, batch_size: int):
+    for i in range(0, len(images), batch_size):
+        yield prepare_images(images[i:i + batch_size], size, square="crop")
 
 
 def _floor_cells(table: RayTable, floor_plan: np.ndarray, frame) -> np.ndarray:
@@ -137,10 +155,10 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse
     h = loc.model.hparams
     for sc in scenes:
         chosen, poses, gt = sample_frames(reader, sc.name, frames_per_scene, rng)
-        depths = predict_depths(loc, [reader.frame(sc.name, k, i) for k, i in chosen], size, batch_size)
+        depths, seen = predict_observations(loc, [reader.frame(sc.name, k, i) for k, i in chosen], size, batch_size)
         labels = floorplan_depths(sc.caster, gt, h.num_columns, sc.fov, h.d_min, h.d_max)
         matcher = loc.model.matcher(sc.table, sc.fov)
-        out["pred"].append(np.stack([matcher.localize(d) for d in depths]))
+        out["pred"].append(np.stack([matcher.localize(d) for d in seen]))
         out["oracle"].append(np.stack([matcher.localize(d) for d in labels]))
         nll += [v for v in (matcher.nll_per_temperature(d, p) for d, p in zip(labels, gt)) if v is not None]
         cells = np.unravel_index(rng.choice(sc.floor_cells, len(chosen)), sc.table.valid.shape)
@@ -149,11 +167,10 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse
         out["l1"].append(np.abs(depths - labels).mean(axis=1))
         if fuse is not None:
             count, spacing = fuse
-            for (k, i), current, own in zip(chosen, gt, depths):
+            for (k, i), current, own in zip(chosen, gt, seen):
                 steps = [t for t in range(i - spacing, i - count * spacing, -spacing) if t >= 0]  # earlier frames
                 relative = np.stack([relative_motion(current, poses[k][t]) for t in [i, *steps]])
-                earlier = predict_depths(loc, [reader.frame(sc.name, k, t) for t in steps], size, batch_size) if steps \
-                    else np.empty((0, h.num_columns))
+                _, earlier = predict_observations(loc, [reader.frame(sc.name, k, t) for t in steps], size, batch_size)
                 exact = floorplan_depths(sc.caster, poses[k][[i, *steps]], h.num_columns, sc.fov, h.d_min, h.d_max)
                 out["fused"].append(matcher.localize_fused(np.concatenate([own[None], earlier]), relative)[None])
                 out["fused_oracle"].append(matcher.localize_fused(exact, relative)[None])
@@ -183,9 +200,9 @@ def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, tem
         start = int(w - (bounds[j] - windows[j]))
         poses = trajectory_poses(reader, sc.name, k)
         steps = np.arange(start, start + span, stride)
-        depths = predict_depths(loc, [reader.frame(sc.name, k, int(i)) for i in steps], size, batch_size)
+        _, observed = predict_observations(loc, [reader.frame(sc.name, k, int(i)) for i in steps], size, batch_size)
         exact = floorplan_depths(sc.caster, poses[steps], h.num_columns, sc.fov, h.d_min, h.d_max)
-        for seen, out, lam in ((depths, errors, temperature), (exact, oracle_errors, oracle_temperature)):
+        for seen, out, lam in ((observed, errors, temperature), (exact, oracle_errors, oracle_temperature)):
             filt = loc.model.histogram_filter(sc.table, sc.fov, *motion_std, temperature=lam)
             errs = []
             for t, i in enumerate(steps):

@@ -5,11 +5,18 @@ interpolated at angles 10 degrees apart across the field of view (as many as it 
 number); every cell x orientation of the table scores likelihood exp(-L1 / temperature), L1 = the sum of
 absolute ray differences in metres; the pose is the argmax (0.1 m, 10 degrees).
 
+Matching on depth distributions (per-column uncertainty): an observation may instead be each column's
+probabilities over depth bins; the cost of a pose is then the negative log-likelihood of the table's column
+depths under them (each ray's distribution the mixture of its neighbouring columns', as the depths are
+interpolated; per bin, floored so that one confident wrong column cannot veto a pose), and the
+likelihood exp(-cost / temperature). A column the network is unsure of (furniture in front of the wall it
+must see through) then weighs little; a sharp one much.
+
 Calibration: the temperature that makes the normalised likelihood over the table best predict the true
 (cell, orientation) of held-out frames (least mean negative log-likelihood over a grid of candidates).
 
 Fusion: frames taken at known poses relative to the current one (the robot's odometry) are matched
-together: each frame's L1 volume is re-indexed by the current pose it implies (``moved_to_current``) and
+together: each frame's cost volume is re-indexed by the current pose it implies (``moved_to_current``) and
 the volumes are summed, so a candidate pose must explain every frame (F3Loc's multi-view idea, on the table).
 
 Filtering: a histogram over (cell, orientation); each step shifts it by the odometry (in the robot frame
@@ -30,16 +37,22 @@ TEMPERATURE_CANDIDATES = tuple(float(v) for v in np.geomspace(0.05, 100.0, 23)) 
 
 
 class TableMatcher:
-    """Scores observed column depths against every (cell, orientation) of one ray table.
+    """Scores observations of one frame against every (cell, orientation) of one ray table.
+
+    An observation is (N,) column depths in metres (cost: the rays' L1, metres) or, with ``bin_edges``,
+    (N, K) probabilities of each column's depth over the K bins those (K + 1,) metres bound (cost: the
+    negative log-likelihood, nats, of the table's depths; each ray's density mixed with ``floor`` x uniform
+    over the bins).
 
     ``fov``: horizontal field of view of the frames, degrees; ``num_columns``: columns per frame;
     ``ray_spacing``: degrees between rays (a multiple of the table's orientation step); ``num_rays``:
     an odd number of rays, or None for as many as the field of view covers; ``temperature``: lambda of
-    exp(-L1 / lambda), metres.
+    exp(-cost / lambda) (metres or nats).
     """
 
     def __init__(self, table: RayTable, fov: float, num_columns: int = 40, ray_spacing: float = 10.0,
-                 num_rays: int | None = None, temperature: float = 40.0):
+                 num_rays: int | None = None, temperature: float = 40.0, bin_edges: np.ndarray | None = None,
+                 floor: float = 1e-3):
         step = 360.0 / table.n_orientations
         ratio = ray_spacing / step
         if ray_spacing <= 0 or abs(ratio - round(ratio)) > 1e-6:
@@ -68,6 +81,13 @@ class TableMatcher:
         # (V, N) linear interpolation in angle (clamped at the outermost column centres)
         self._interp = np.stack([np.interp(self.ray_angles, cols[ascending], eye[j][ascending])
                                  for j in range(num_columns)], axis=1)
+        self.bin_edges = None if bin_edges is None else np.asarray(bin_edges, np.float64)
+        if self.bin_edges is not None and (self.bin_edges.ndim != 1 or len(self.bin_edges) < 3
+                                           or not (np.diff(self.bin_edges) > 0).all()):
+            raise ValueError(f"bin_edges must be at least 3 increasing metres, got {bin_edges}")
+        if not 0 < floor < 1:
+            raise ValueError(f"floor must lie in (0, 1), got {floor}")
+        self.floor = float(floor)
 
     def rays_from_depths(self, depths: np.ndarray) -> np.ndarray:
         """(..., N) column depths, metres -> (..., V) ray distances at ``ray_angles``, metres."""
@@ -78,10 +98,45 @@ class TableMatcher:
             raise ValueError("column depths contain NaN or inf")
         return (depths / self._cos) @ self._interp.T
 
-    def log_likelihood(self, depths: np.ndarray) -> np.ndarray:
-        """(N,) column depths, metres -> (Gy, Gx, O) float32 log-likelihood -L1 / temperature
+    def log_likelihood(self, observation: np.ndarray) -> np.ndarray:
+        """One frame's observation (see the class) -> (Gy, Gx, O) float32 log-likelihood -cost / temperature
         (-inf in skipped cells)."""
-        return self.ray_l1(depths) * np.float32(-1.0 / self.temperature)
+        return self.cost(observation) * np.float32(-1.0 / self.temperature)
+
+    def cost(self, observation: np.ndarray) -> np.ndarray:
+        """(Gy, Gx, O) float32 cost of every cell and orientation (+inf in skipped cells): ``ray_l1`` of (N,)
+        column depths, ``bin_nll`` of (N, K) bin probabilities."""
+        return self.bin_nll(observation) if np.ndim(observation) == 2 else self.ray_l1(observation)
+
+    def bin_nll(self, probs: np.ndarray) -> np.ndarray:
+        """(N, K) column depth-bin probabilities -> (Gy, Gx, O) float32 negative log-likelihood (nats, summed
+        over the rays) of the column depths every cell and orientation of the table implies (+inf in skipped
+        cells). A ray reaching the table's max range scores the mass at or beyond it."""
+        if self.bin_edges is None:
+            raise ValueError("matching bin probabilities needs the bins' edges (TableMatcher(bin_edges=...))")
+        probs = np.asarray(probs, dtype=np.float64)
+        n_bins = len(self.bin_edges) - 1
+        if probs.shape != (self.num_columns, n_bins):
+            raise ValueError(f"expected ({self.num_columns}, {n_bins}) bin probabilities, got shape {probs.shape}")
+        if not (np.isfinite(probs).all() and (probs >= 0).all() and (probs.sum(-1) > 0).all()):
+            raise ValueError("bin probabilities must be finite, non-negative and not all zero per column")
+        rays = self._interp @ (probs / probs.sum(-1, keepdims=True))  # (V, K): neighbouring columns' mixture
+        rays = (1 - self.floor) * rays + self.floor / n_bins
+        scales = np.cos(self.ray_angles)  # a table ray times this is the column depth the bins describe
+        centres = (self.bin_edges[:-1] + self.bin_edges[1:]) / 2
+        beyond = np.stack([rays[k, centres >= self.table.max_range * scales[k]].sum() for k in range(len(rays))])
+        # (V, K + 1) nats per bin and the far symbol; per bin, not per metre: the bins are even in d^exponent,
+        # the measure in which the network's errors are even (a density per metre would favour near depths)
+        cost = -np.log(np.concatenate([rays, np.maximum(beyond, self.floor)[:, None]], axis=1)).astype(np.float32)
+        index = self.table.binned_windows(self.offsets, scales, self.bin_edges)  # (V, C, O)
+        flat, _ = self.table.windows(self.offsets)
+        total = np.zeros(index.shape[1:], np.float32)
+        for k in range(len(index)):
+            total += cost[k][index[k]]
+        gy, gx, n_orient = self.table.shape
+        out = np.full((gy * gx, n_orient), np.inf, dtype=np.float32)
+        out[flat] = total
+        return out.reshape(gy, gx, n_orient)
 
     def ray_l1(self, depths: np.ndarray) -> np.ndarray:
         """(N,) column depths, metres -> (Gy, Gx, O) float32 L1 distance (metres, summed over the rays) to
@@ -100,43 +155,44 @@ class TableMatcher:
         out[flat] = l1
         return out.reshape(gy, gx, n_orient)
 
-    def nll_per_temperature(self, depths: np.ndarray, pose, candidates=TEMPERATURE_CANDIDATES) -> np.ndarray | None:
+    def nll_per_temperature(self, observation: np.ndarray, pose,
+                            candidates=TEMPERATURE_CANDIDATES) -> np.ndarray | None:
         """(K,) negative log-likelihood of the true ``pose`` [x, y, yaw]'s (cell, orientation) under the
-        likelihood exp(-L1 / lambda), normalised over the table, for each lambda (metres) in ``candidates``;
+        likelihood exp(-cost / lambda), normalised over the table, for each lambda in ``candidates``;
         None when the pose's cell is skipped by the table."""
         r, c = self.table.nearest_cell(np.asarray(pose[:2], dtype=np.float64))
         if not self.table.valid[r, c]:
             return None
         o = int(round(float(pose[2]) / self.table.orientation_step)) % self.table.n_orientations
-        l1 = self.ray_l1(depths)
-        true, seen = float(l1[r, c, o]), l1[np.isfinite(l1)].astype(np.float64)
+        cost = self.cost(observation)
+        true, seen = float(cost[r, c, o]), cost[np.isfinite(cost)].astype(np.float64)
         low = seen.min()
         excess = seen - low
         # log sum exp(-L1 / lam), shifted by the smallest L1 for stability; one candidate at a time keeps
         # memory at one table's worth (validation runs this per frame)
         return np.array([(true - low) / lam + np.log(np.exp(-excess / lam).sum()) for lam in candidates])
 
-    def localize(self, depths: np.ndarray) -> np.ndarray:
-        """(N,) column depths -> (3,) most likely pose [x, y, yaw] (metres, radians)."""
-        return argmax_pose(self.table, self.log_likelihood(depths))
+    def localize(self, observation: np.ndarray) -> np.ndarray:
+        """One frame's observation -> (3,) most likely pose [x, y, yaw] (metres, radians)."""
+        return argmax_pose(self.table, -self.cost(observation))
 
-    def fused_l1(self, depths: np.ndarray, relative: np.ndarray) -> np.ndarray:
-        """(F, N) column depths of F frames taken at ``relative`` (F, 3) poses [dx, dy, dtheta] in the robot
-        frame of the current one (``relative_motion(current, frame)``; the current frame's is 0) -> (Gy, Gx, O)
-        float32 L1 summed over the frames, indexed by the current pose (+inf where a frame's pose is off the
-        table's valid cells)."""
-        depths, relative = np.asarray(depths), np.asarray(relative, dtype=np.float64)
-        if depths.ndim != 2 or relative.shape != (len(depths), 3) or len(depths) == 0:
-            raise ValueError(f"expected (F, N) depths and (F, 3) relative poses, got shapes {depths.shape} and "
-                             f"{relative.shape}")
+    def fused_cost(self, observations: np.ndarray, relative: np.ndarray) -> np.ndarray:
+        """Observations of F frames ((F, N) depths or (F, N, K) bin probabilities) taken at ``relative`` (F, 3)
+        poses [dx, dy, dtheta] in the robot frame of the current one (``relative_motion(current, frame)``; the
+        current frame's is 0) -> (Gy, Gx, O) float32 cost summed over the frames, indexed by the current pose
+        (+inf where a frame's pose is off the table's valid cells)."""
+        observations, relative = np.asarray(observations), np.asarray(relative, dtype=np.float64)
+        if observations.ndim not in (2, 3) or relative.shape != (len(observations), 3) or len(observations) == 0:
+            raise ValueError(f"expected (F, N) depths or (F, N, K) bin probabilities and (F, 3) relative poses, got "
+                             f"shapes {observations.shape} and {relative.shape}")
         total = np.zeros(self.table.shape, np.float32)
-        for d, rel in zip(depths, relative):
-            total += moved_to_current(self.table, self.ray_l1(d), rel)
+        for obs, rel in zip(observations, relative):
+            total += moved_to_current(self.table, self.cost(obs), rel)
         return total
 
-    def localize_fused(self, depths: np.ndarray, relative: np.ndarray) -> np.ndarray:
-        """(3,) most likely current pose [x, y, yaw] of frames fused as ``fused_l1`` takes them."""
-        return argmax_pose(self.table, -self.fused_l1(depths, relative))
+    def localize_fused(self, observations: np.ndarray, relative: np.ndarray) -> np.ndarray:
+        """(3,) most likely current pose [x, y, yaw] of frames fused as ``fused_cost`` takes them."""
+        return argmax_pose(self.table, -self.fused_cost(observations, relative))
 
 
 def moved_to_current(table: RayTable, volume: np.ndarray, relative, fill: float = np.inf) -> np.ndarray:
@@ -294,12 +350,13 @@ class HistogramFilter:
         self.log_belief = self.log_belief + log_likelihood.astype(np.float32, copy=False)
         self._normalise()
 
-    def step(self, depths: np.ndarray, odometry=None) -> np.ndarray:
-        """Predict by ``odometry`` (skipped when None, e.g. at the first frame), update by the column
-        ``depths`` (N,) metres; returns the most likely pose (3,) [x, y, yaw]."""
+    def step(self, observation: np.ndarray, odometry=None) -> np.ndarray:
+        """Predict by ``odometry`` (skipped when None, e.g. at the first frame), update by one frame's
+        ``observation`` (``TableMatcher``: (N,) column depths or (N, K) bin probabilities); returns the most
+        likely pose (3,) [x, y, yaw]."""
         if odometry is not None:
             self.predict(odometry)
-        self.update(self.matcher.log_likelihood(depths))
+        self.update(self.matcher.log_likelihood(observation))
         return self.estimate()
 
     def estimate(self) -> np.ndarray:

@@ -22,6 +22,8 @@ from flona.localization.table import RayTable
 from flona.lr_schedules import check_lr_schedule, with_lr_schedule
 from flona.networks.modes import evaluation_mode
 
+MATCHINGS = ("l1", "bins")
+
 
 class F3LocLocalizer(L.LightningModule):
     """Column-depth network + loss L1 + ``cosine_weight`` x (1 - cosine similarity) + ``bin_weight`` x the
@@ -33,7 +35,10 @@ class F3LocLocalizer(L.LightningModule):
     d^``bin_exponent`` on [``d_min``, ``d_max``] metres; optimiser: Adam(``lr``, ``weight_decay``) with the
     learning rate ``lr_schedule`` (constant, F3Loc's, or cosine: decayed to ``min_lr_ratio`` x lr by the end);
     matching: ``fov`` (degrees, used when a batch or call gives none), ``ray_spacing`` (degrees),
-    ``num_rays`` (None: as many as the fov covers), ``temperature`` (lambda of exp(-L1 / lambda));
+    ``num_rays`` (None: as many as the fov covers), ``matching`` (``l1``: the expected depths' ray L1 in
+    metres, F3Loc's; ``bins``: the negative log-likelihood of the table's depths under each column's bin
+    distribution, per-column uncertainty; ``observations`` gives what the matcher reads), ``temperature``
+    (lambda of exp(-cost / lambda));
     validation localizes up to ``val_localize_frames`` frames per epoch (0 disables the recall metrics) and,
     with ``calibrate_temperature``, replaces ``temperature`` by the value that best predicts their true
     poses (``val/temperature``; the checkpoint's hyperparameters carry it to every later use).
@@ -45,7 +50,7 @@ class F3LocLocalizer(L.LightningModule):
                  dropout: float = 0.0, lr: float = 1e-3, weight_decay: float = 0.0, lr_schedule: str = "constant",
                  min_lr_ratio: float = 0.0, cosine_weight: float = 20.0, bin_weight: float = 0.0,
                  obstacle_weight: float = 0.0, obstacle_margin: float = 0.1,
-                 fov: float = 45.0, ray_spacing: float = 10.0, num_rays: int | None = None,
+                 fov: float = 45.0, ray_spacing: float = 10.0, num_rays: int | None = None, matching: str = "l1",
                  temperature: float = 40.0, val_localize_frames: int = 256, calibrate_temperature: bool = False):
         super().__init__()
         self.save_hyperparameters()
@@ -54,6 +59,8 @@ class F3LocLocalizer(L.LightningModule):
         self.bins = DepthBins(num_bins, d_min, d_max, bin_exponent)
         if not temperature > 0:
             raise ValueError(f"model.temperature must be positive, got {temperature}")
+        if matching not in MATCHINGS:
+            raise ValueError(f"model.matching must be one of {MATCHINGS}, got {matching!r}")
         if not bin_weight >= 0:
             raise ValueError(f"model.bin_weight must be >= 0, got {bin_weight}")
         if not obstacle_weight >= 0 or not obstacle_margin >= 0:
@@ -112,7 +119,8 @@ class F3LocLocalizer(L.LightningModule):
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         logits = self(batch["image"])  # Lightning runs validation in eval mode, without grad
-        pred = self.bins.expectation(logits)
+        probs = torch.softmax(logits, dim=-1)
+        pred = self.bins.mean_of(probs)
         terms = self.depth_loss(logits, batch["depth"], batch.get("plan_depth"))
         for name, value in terms.items():
             self.log(f"val/{name}", value, prog_bar=name == "depth_l1", batch_size=len(pred), sync_dist=True)
@@ -122,13 +130,13 @@ class F3LocLocalizer(L.LightningModule):
             return
         n = min(room, len(pred))
         fovs = self._fovs(batch.get("fov"), len(pred))
-        depths = pred[:n].float().cpu().numpy()
+        seen = self.observations(probs[:n])
         truth = batch["pose"][:n].double().cpu().numpy()
         matchers = [self.matcher(tables(batch["scene"][i]), fovs[i]) for i in range(n)]
-        self._val_pred.append(np.stack([m.localize(d) for m, d in zip(matchers, depths)]))
+        self._val_pred.append(np.stack([m.localize(d) for m, d in zip(matchers, seen)]))
         self._val_gt.append(truth)
         if self.hparams.calibrate_temperature:
-            nll = [m.nll_per_temperature(d, p) for m, d, p in zip(matchers, depths, truth)]
+            nll = [m.nll_per_temperature(d, p) for m, d, p in zip(matchers, seen, truth)]
             self._val_nll += [v for v in nll if v is not None]
 
     def on_validation_epoch_end(self) -> None:
@@ -153,12 +161,24 @@ class F3LocLocalizer(L.LightningModule):
         """Single-frame poses (B, 3) [x, y, yaw] of frames (B, 3, S, S) on their scenes' ray tables (one
         table for all or one per frame); ``fov`` degrees per frame or for all (default: the config's).
         The network runs in eval mode without gradients; its previous mode is restored afterwards."""
-        depths = self.predict_depths_eval(images).float().cpu().numpy()
-        tables = [tables] * len(depths) if isinstance(tables, RayTable) else list(tables)
-        if len(tables) != len(depths):
-            raise ValueError(f"got {len(tables)} tables for {len(depths)} frames")
-        fovs = self._fovs(fov, len(depths))
-        return np.stack([self.matcher(t, f).localize(d) for t, f, d in zip(tables, fovs, depths)])
+        seen = self.observations_eval(images)
+        tables = [tables] * len(seen) if isinstance(tables, RayTable) else list(tables)
+        if len(tables) != len(seen):
+            raise ValueError(f"got {len(tables)} tables for {len(seen)} frames")
+        fovs = self._fovs(fov, len(seen))
+        return np.stack([self.matcher(t, f).localize(d) for t, f, d in zip(tables, fovs, seen)])
+
+    def observations(self, probs: torch.Tensor) -> np.ndarray:
+        """(B, N, K) column depth-bin probabilities -> what ``matcher`` reads of each frame: (B, N) expected
+        depths in metres (``matching=l1``) or the (B, N, K) probabilities themselves (``matching=bins``)."""
+        seen = probs if self.hparams.matching == "bins" else self.bins.mean_of(probs)
+        return seen.detach().float().cpu().numpy()
+
+    def observations_eval(self, images: torch.Tensor) -> np.ndarray:
+        """(B, 3, S, S) frames -> ``observations`` of them (eval mode, no gradients, mode restored)."""
+        if self.hparams.matching == "bins":
+            return self.observations(self.column_bins_eval(images))
+        return self.predict_depths_eval(images).float().cpu().numpy()
 
     def predict_depths_eval(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, S, S) -> (B, N) metres, with the network in eval mode and no gradients (mode restored)."""
@@ -178,15 +198,15 @@ class F3LocLocalizer(L.LightningModule):
             return torch.softmax(self.net(images.to(self.device)), dim=-1)
 
     def matcher(self, table: RayTable, fov: float | None = None, temperature: float | None = None) -> TableMatcher:
-        """A matcher of this model's column depths against ``table`` (``fov`` degrees and likelihood
-        ``temperature`` metres, defaults the config's)."""
+        """A matcher of this model's ``observations`` (and of exact depths) against ``table`` (``fov`` degrees
+        and likelihood ``temperature``, defaults the config's)."""
         h = self.hparams
         return TableMatcher(table, h.fov if fov is None else fov, h.num_columns, h.ray_spacing, h.num_rays,
-                            h.temperature if temperature is None else temperature)
+                            h.temperature if temperature is None else temperature, bin_edges=self.bins.edges)
 
     def histogram_filter(self, table: RayTable, fov: float | None = None, sigma_xy: float = 0.1,
                          sigma_theta: float = 0.1, temperature: float | None = None) -> HistogramFilter:
-        """A sequential filter on ``table`` for this model's depths: feed it ``predict_depths_eval`` rows."""
+        """A sequential filter on ``table`` for this model's frames: feed it ``observations_eval`` rows."""
         return HistogramFilter(self.matcher(table, fov, temperature), sigma_xy, sigma_theta)
 
     def _fovs(self, fov, n: int) -> list[float]:

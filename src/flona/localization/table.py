@@ -86,6 +86,25 @@ class RayTable:
             self._windows[key] = (flat, np.stack([np.roll(fans, -k, axis=1) for k in key]))
         return self._windows[key]
 
+    def binned_windows(self, offsets: tuple[int, ...], scales: np.ndarray, edges: np.ndarray) -> np.ndarray:
+        """(len(offsets), C, O) int16: the bin of each ray of ``windows(offsets)`` times its ``scales`` (one per
+        offset, e.g. the cosine that turns a ray into a column depth) among the bins bounded by ``edges``
+        (K + 1,) metres, increasing: 0 .. K - 1 (clamped at the outer bins), K for rays that reach the table's
+        max_range (distances truncated there: the wall lies at or beyond it). Cached like ``windows``."""
+        scales, edges = np.asarray(scales, np.float64), np.asarray(edges, np.float64)
+        if scales.shape != (len(offsets),) or edges.ndim != 1 or len(edges) < 2 or len(edges) > 32767:
+            raise ValueError(f"need one scale per offset and 2..32767 increasing edges, got shapes {scales.shape}, "
+                             f"{edges.shape}")
+        key = ("binned", tuple(int(o) for o in offsets), scales.tobytes(), edges.tobytes())
+        if key not in self._windows:
+            _, windows = self.windows(offsets)
+            index = np.empty(windows.shape, np.int16)
+            for k, (rays, scale) in enumerate(zip(windows, scales)):
+                bins = np.searchsorted(edges[1:-1], rays * scale).astype(np.int16)
+                index[k] = np.where(rays >= self.max_range * (1 - 1e-6), len(edges) - 1, bins)
+            self._windows[key] = index
+        return self._windows[key]
+
 
 def table_grid(frame: MapFrame, cell: float) -> tuple[float, float, int, int]:
     """(x0, y0, Gx, Gy): cells centred on world multiples of ``cell`` metres that lie on the map."""
