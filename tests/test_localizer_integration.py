@@ -11,7 +11,8 @@ from flona.config import compose
 from flona.data.episodes import trajectory_yaws
 from flona.data.reader import FloNaDataset
 from flona.data.transforms import IMAGENET_MEAN, IMAGENET_STD, prepare_image
-from flona.errors import CheckpointError
+from flona.errors import CheckpointError, ConfigError
+from flona.evaluation.comparison import compare_localizations
 from flona.evaluation.episode import EpisodeSpec
 from flona.evaluation.pose_sources import make_pose_source
 from flona.localization import F3LocLocalizer, LocalizerDataModule, RayCaster, floorplan_depths, relative_motion
@@ -280,6 +281,17 @@ def test_evaluation_with_perfect_depths_tracks_the_sequences(plain_world, tmp_pa
     i = curve["thresholds_m"].index(1.0)
     assert curve["network"][i] == single["recall_1m"] and curve["random"][i] == chance["recall_1m"]
     assert all(np.diff(curve["oracle"]) >= 0)
+    # every frame's errors, for paired comparisons: the same frames compared with themselves tie
+    rows = [r.split(",") for r in (tmp_path / "localization_frames.csv").read_text().splitlines()]
+    errors = np.array([float(r[rows[0].index("pred_error_m")]) for r in rows[1:]])
+    assert len(errors) == metrics["frames"] and 100 * np.mean(errors < 1.0) == pytest.approx(single["recall_1m"])
+    table = compare_localizations(tmp_path, tmp_path)
+    assert f"| pred | 1 m | {single['recall_1m']:.1f} [" in table and "| fused | 0.5 m |" in table
+    assert all(line.endswith("| 0 | 0 | 1 |") for line in table.splitlines()[4:])
+    other = tmp_path / "other"
+    evaluate_localizer(loaded, plain_world, other, frames_per_scene=8, sequence_length=2, num_sequences=1, seed=2)
+    with pytest.raises(ConfigError, match="different frames"):
+        compare_localizations(tmp_path, other)
 
 
 @pytest.mark.slow

@@ -7,7 +7,9 @@ number of episodes, SR and SPL at one (tau_d, tau_c) cell (the paper's headline:
 with their intervals (Wilson / normal, and by a bootstrap over the scenes) and the mean collisions of
 successful episodes there. ``compare`` prints, for every (tau_d, tau_c) cell, the pairs won by each, McNemar's
 exact p and paired bootstrap intervals of the SR, SPL and collision differences
-(``flona.evaluation.comparison``). ``--out FILE`` also writes the Markdown.
+(``flona.evaluation.comparison``); given two localizer evaluations (``+experiment=f3loc``) of the same frames it
+compares them frame by frame (recall within 0.5 / 1 m, frames won by each, McNemar). ``--out FILE`` also writes
+the Markdown.
 """
 
 from __future__ import annotations
@@ -81,7 +83,8 @@ def grid_table(rows: list[dict], tau_d: str) -> str:
 
 
 def compare_main(argv: list[str]) -> int:
-    from flona.evaluation.comparison import cell, compare_runs, comparison_table, headline
+    from flona.evaluation.comparison import (LOCALIZATION_FRAMES, cell, compare_localizations, compare_runs,
+                                             comparison_table, headline)
 
     parser = argparse.ArgumentParser(prog="python -m flona.report compare",
                                      description="compare two evaluation runs of the same episodes, pair by pair")
@@ -94,6 +97,12 @@ def compare_main(argv: list[str]) -> int:
     for d in (args.run_a, args.run_b):
         if not d.is_dir():
             raise ConfigError(f"not a directory: {d} (give two evaluation run dirs)")
+    if all((d / LOCALIZATION_FRAMES).is_file() for d in (args.run_a, args.run_b)):  # two localizer evaluations
+        text = compare_localizations(args.run_a, args.run_b)
+        if args.out:
+            atomic_write_text(args.out, text)
+        print(text)
+        return 0
     cells = compare_runs(args.run_a, args.run_b)
     a, b = (_name(d) for d in (args.run_a, args.run_b))
     subsets = ""

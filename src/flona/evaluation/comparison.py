@@ -170,3 +170,56 @@ def headline(c: PairedCell, name_a: str = "A", name_b: str = "B") -> str:
             f"pairs won {c.wins_a} / {c.wins_b}, McNemar p = {c.p_value:.3g}; differences {name_a} - {name_b}: "
             f"SR {c.sr.format(signed=True)} points, SPL {c.spl.format(signed=True)} points, collisions per episode "
             f"{c.collisions.format(2, signed=True)}")
+
+
+LOCALIZATION_FRAMES = "localization_frames.csv"  # written by flona.localization.evaluation
+LOCALIZATION_THRESHOLDS = (0.5, 1.0)  # metres
+
+
+def _frame_errors(run_dir: Path) -> dict[tuple, dict[str, float]]:
+    path = Path(run_dir) / LOCALIZATION_FRAMES
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as err:
+        raise ConfigError(f"cannot read {path}: {err}") from err
+    columns = lines[0].split(",") if lines else []
+    if columns[:3] != ["scene", "trajectory", "frame"]:
+        raise ConfigError(f"{path} is not a localizer evaluation's frame table (header {columns[:3]})")
+    rows = {}
+    for line in lines[1:]:
+        values = line.split(",")
+        rows[tuple(values[:3])] = {c: float(v) for c, v in zip(columns[3:], values[3:]) if c.endswith("_error_m")}
+    return rows
+
+
+def compare_localizations(run_a: str | Path, run_b: str | Path) -> str:
+    """Markdown: two localizer evaluations of the same frames (``localization_frames.csv``), frame by frame:
+    for each estimate both hold (single frame, fused) and each threshold, the recall of each with its Wilson
+    interval, the frames only A / only B localized within it, and McNemar's exact p."""
+    from torch import tensor
+
+    from flona.evaluation.metrics import wilson_interval
+
+    a, b = _frame_errors(run_a), _frame_errors(run_b)
+    if a.keys() != b.keys():
+        only = sorted(a.keys() ^ b.keys())[:3]
+        raise ConfigError(f"{run_a} and {run_b} evaluated different frames (e.g. {only}): evaluate both with the "
+                          f"same split, frames_per_scene and seed")
+    keys = sorted(a)
+    if not keys:
+        raise ConfigError(f"{run_a}/{LOCALIZATION_FRAMES} holds no frames")
+    estimates = [c for c in a[keys[0]] if c in b[keys[0]]]  # single frame, oracle, fused, ... as both hold
+    lines = [f"{len(keys)} frames; A = {run_a}, B = {run_b}", "",
+             "| estimate | within | A % [95 %] | B % [95 %] | only A | only B | McNemar p |", "|---|---|---|---|---|---|---|"]
+    for name in estimates:
+        for limit in LOCALIZATION_THRESHOLDS:
+            hit_a = np.array([a[k][name] < limit for k in keys])  # as flona.localization.metrics.recall
+            hit_b = np.array([b[k][name] < limit for k in keys])
+            cells = []
+            for hit in (hit_a, hit_b):
+                low, high = wilson_interval(tensor(float(hit.sum())), tensor(float(len(hit)))).tolist()
+                cells.append(f"{100 * hit.mean():.1f} [{low:.1f}, {high:.1f}]")
+            wins_a, wins_b = int((hit_a & ~hit_b).sum()), int((hit_b & ~hit_a).sum())
+            lines.append(f"| {name.removesuffix('_error_m')} | {limit:g} m | {cells[0]} | {cells[1]} | {wins_a} | "
+                         f"{wins_b} | {mcnemar_exact(wins_a, wins_b):.2g} |")
+    return "\n".join(lines) + "\n"

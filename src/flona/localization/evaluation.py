@@ -22,7 +22,8 @@
 
 Outputs in ``out_dir``: ``localization_metrics.json``, ``localization.md`` (the table next to F3Loc's
 published numbers, also printed), ``localization_sequential.png`` (success against the step) and
-``localization_recall.png`` (recall against the distance threshold: network, oracle and random). The
+``localization_recall.png`` (recall against the distance threshold: network, oracle and random),
+``localization_frames.csv`` (every frame's errors, for paired comparisons: ``flona.report compare``). The
 dataset need not be the one the localizer was trained on (the camera-height study evaluates a 1.7 m
 localizer on the 0.85 m test scenes).
 """
@@ -151,10 +152,11 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse
     of every scene; with ``fuse`` (frames, spacing) also the poses of each frame fused with up to frames - 1
     earlier frames of its trajectory, ``spacing`` frames apart (network and exact depths)."""
     out = {key: [] for key in ("pred", "oracle", "chance", "gt", "l1", "fused", "fused_oracle")}
-    nll = []
+    nll, where = [], []
     h = loc.model.hparams
     for sc in scenes:
         chosen, poses, gt = sample_frames(reader, sc.name, frames_per_scene, rng)
+        where += [(sc.name, k, i) for k, i in chosen]
         depths, seen = predict_observations(loc, [reader.frame(sc.name, k, i) for k, i in chosen], size, batch_size)
         labels = floorplan_depths(sc.caster, gt, h.num_columns, sc.fov, h.d_min, h.d_max)
         matcher = loc.model.matcher(sc.table, sc.fov)
@@ -174,9 +176,26 @@ def _single_frames(reader, scenes, loc, size, frames_per_scene, batch_size, fuse
                 exact = floorplan_depths(sc.caster, poses[k][[i, *steps]], h.num_columns, sc.fov, h.d_min, h.d_max)
                 out["fused"].append(matcher.localize_fused(np.concatenate([own[None], earlier]), relative)[None])
                 out["fused_oracle"].append(matcher.localize_fused(exact, relative)[None])
-    result = {key: np.concatenate(value) for key, value in out.items() if value and key != "l1"}
-    return {**result, "depth_l1": float(np.concatenate(out["l1"]).mean()),
-            "oracle_temperature": calibrated_temperature(np.stack(nll))}
+    result = {key: np.concatenate(value) for key, value in out.items() if value}
+    return {**result, "depth_l1": float(result["l1"].mean()),
+            "oracle_temperature": calibrated_temperature(np.stack(nll)), "where": where}
+
+
+def frames_csv(frames: dict) -> str:
+    """One row per evaluated frame (scene, trajectory, frame index, true pose, each estimate's position error in
+    metres and yaw error in degrees, the mean column-depth error in metres): what paired comparisons of two
+    localizers on the same frames read."""
+    columns = ["scene", "trajectory", "frame", "x", "y", "yaw", "depth_l1_m"]
+    values = [frames["gt"][:, 0], frames["gt"][:, 1], frames["gt"][:, 2], frames["l1"]]
+    for key in ("pred", "oracle", "fused", "fused_oracle"):
+        if key in frames:
+            dist, dyaw = pose_errors(frames[key], frames["gt"])
+            columns += [f"{key}_error_m", f"{key}_yaw_error_deg"]
+            values += [dist, dyaw]
+    rows = [",".join(columns)]
+    for j, (name, k, i) in enumerate(frames["where"]):
+        rows.append(",".join([name, str(k), str(i), *(f"{float(v[j]):.4f}" for v in values)]))
+    return "\n".join(rows) + "\n"
 
 
 def _sequences(reader, scenes, loc, size, length, count, stride, batch_size, temperature, oracle_temperature,
@@ -389,6 +408,7 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     table_md = markdown_table(metrics)
     atomic_write_json(out_dir / "localization_metrics.json", metrics)
     atomic_write_text(out_dir / "localization.md", table_md)
+    atomic_write_text(out_dir / "localization_frames.csv", frames_csv(frames))
     plot_sequential(success, out_dir / "localization_sequential.png", oracle_success)
     plot_recall(metrics["recall_curve"], out_dir / "localization_recall.png")
     print(table_md)
