@@ -80,6 +80,6 @@ localization:            # +experiment=f3loc: the localizer's offline evaluation
   fuse_frames: 6          # fused recall: each test frame matched with up to 5 earlier frames of its trajectory
   fuse_spacing: 12        #   this many frames apart (0.54 m), at their odometry (1 frame: off); chosen on val
   motion_std: [0.1, 0.1]  # metres, radians: the filter's motion noise per step (F3Loc's)
-  temperature: null       # likelihood exp(-cost / temperature); null: the checkpoint's (F3Loc: 40 m)
+  temperature: null       # likelihood exp(-L1 / temperature); null: the checkpoint's (F3Loc: 40)
   batch_size: 32
   device: null            # null: evaluation.device

@@ -409,14 +409,6 @@ def test_bin_matching_model_hands_the_matcher_its_distributions():
     assert model.localize(images, table).shape == (3, 3)
     depths = tiny_model(ray_spacing=5.0).eval().observations_eval(images)
     assert depths.shape == (3, 8)  # matching=l1: the expected depths
-    # mirror averaging: a frame and its mirror image give mirrored column distributions
-    model.hparams.mirror_average = True
-    both = model.column_bins_eval(images)
-    mirrored = model.column_bins_eval(images.flip(-1))
-    torch.testing.assert_close(mirrored, both.flip(-2), atol=1e-5, rtol=1e-4)
-    plain = torch.softmax(model.net(images), -1)
-    torch.testing.assert_close(both, (plain + torch.softmax(model.net(images.flip(-1)), -1).flip(-2)) / 2)
-    torch.testing.assert_close(model.predict_depths_eval(images), model.bins.mean_of(both))
     with pytest.raises(ValueError, match="model.matching"):
         tiny_model(matching="laplace")
 

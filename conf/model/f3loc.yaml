@@ -27,7 +27,6 @@ ray_spacing: 5.0          # degrees between the rays matched against the table (
 num_rays: null            # odd; null = as many as the fov covers (9 at 45 deg and 5 deg apart; F3Loc: 11 at 10 deg)
 matching: l1              # l1: the expected depths' ray L1 (F3Loc) | bins: the table's depths' negative log-likelihood
 #                           under each column's bin distribution (per-column uncertainty; train with bin_weight > 0)
-mirror_average: false     # localize from each frame's column distributions averaged with its mirror image's (2 passes)
-temperature: 40.0         # likelihood exp(-cost / temperature): L1 in metres (F3Loc's value), or nats (matching=bins)
+temperature: 40.0         # likelihood exp(-L1 / temperature), L1 in metres (F3Loc's value)
 calibrate_temperature: true  # replace it by the value that best predicts the validation frames' poses
 val_localize_frames: 256  # frames localized per validation epoch for the recall metrics (0 = off)

@@ -10,7 +10,7 @@ motion_std: [0.1, 0.1]      # metres, radians: the filter's motion noise (F3Loc'
 odometry_noise: [0.0, 0.0]  # metres (on dx and dy), radians: Gaussian noise on the true odometry
 image_size: null            # network input side; null = the checkpoint's training image size
 fov: null                   # degrees; null = the scene's camera fov (scene.json), else the checkpoint's
-temperature: null           # likelihood exp(-cost / temperature) (L1 metres, or nats with matching=bins); null = the checkpoint's
+temperature: null           # likelihood exp(-L1 / temperature), L1 in metres; null = the checkpoint's (F3Loc: 40)
 fuse_frames: 6              # fused mode: frames matched together (at their odometry), the current one included
 frames_between: 0           # filter mode: the filter also steps through this many frames of the waypoints passed
 #                             since the last estimate (rendered for it), each at its odometry (0: the current frame only)

@@ -37,9 +37,8 @@ class F3LocLocalizer(L.LightningModule):
     matching: ``fov`` (degrees, used when a batch or call gives none), ``ray_spacing`` (degrees),
     ``num_rays`` (None: as many as the fov covers), ``matching`` (``l1``: the expected depths' ray L1 in
     metres, F3Loc's; ``bins``: the negative log-likelihood of the table's depths under each column's bin
-    distribution, per-column uncertainty; ``observations`` gives what the matcher reads), ``mirror_average``
-    (localization, and validation's recall and calibration, read each frame's column distributions averaged
-    with its mirror image's; the depth metrics do not), ``temperature`` (lambda of exp(-cost / lambda));
+    distribution, per-column uncertainty; ``observations`` gives what the matcher reads), ``temperature``
+    (lambda of exp(-cost / lambda));
     validation localizes up to ``val_localize_frames`` frames per epoch (0 disables the recall metrics) and,
     with ``calibrate_temperature``, replaces ``temperature`` by the value that best predicts their true
     poses (``val/temperature``; the checkpoint's hyperparameters carry it to every later use).
@@ -52,7 +51,7 @@ class F3LocLocalizer(L.LightningModule):
                  min_lr_ratio: float = 0.0, cosine_weight: float = 20.0, bin_weight: float = 0.0,
                  obstacle_weight: float = 0.0, obstacle_margin: float = 0.1,
                  fov: float = 45.0, ray_spacing: float = 10.0, num_rays: int | None = None, matching: str = "l1",
-                 mirror_average: bool = False, temperature: float = 40.0, val_localize_frames: int = 256, calibrate_temperature: bool = False):
+                 temperature: float = 40.0, val_localize_frames: int = 256, calibrate_temperature: bool = False):
         super().__init__()
         self.save_hyperparameters()
         self.net = ColumnDepthNet(backbone, pretrained, features_only, feature_index, num_columns, num_bins,
@@ -120,16 +119,18 @@ class F3LocLocalizer(L.LightningModule):
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         logits = self(batch["image"])  # Lightning runs validation in eval mode, without grad
+        probs = torch.softmax(logits, dim=-1)
+        pred = self.bins.mean_of(probs)
         terms = self.depth_loss(logits, batch["depth"], batch.get("plan_depth"))
         for name, value in terms.items():
-            self.log(f"val/{name}", value, prog_bar=name == "depth_l1", batch_size=len(logits), sync_dist=True)
+            self.log(f"val/{name}", value, prog_bar=name == "depth_l1", batch_size=len(pred), sync_dist=True)
         tables = self._table_source()
         room = self.hparams.val_localize_frames - sum(len(p) for p in self._val_pred)
         if tables is None or room <= 0:
             return
-        n = min(room, len(logits))
-        fovs = self._fovs(batch.get("fov"), len(logits))
-        seen = self.observations(self._localization_probs(batch["image"][:n], logits[:n]))
+        n = min(room, len(pred))
+        fovs = self._fovs(batch.get("fov"), len(pred))
+        seen = self.observations(probs[:n])
         truth = batch["pose"][:n].double().cpu().numpy()
         matchers = [self.matcher(tables(batch["scene"][i]), fovs[i]) for i in range(n)]
         self._val_pred.append(np.stack([m.localize(d) for m, d in zip(matchers, seen)]))
@@ -180,10 +181,7 @@ class F3LocLocalizer(L.LightningModule):
         return self.predict_depths_eval(images).float().cpu().numpy()
 
     def predict_depths_eval(self, images: torch.Tensor) -> torch.Tensor:
-        """(B, 3, S, S) -> (B, N) metres, with the network in eval mode and no gradients (mode restored);
-        with ``mirror_average`` the expectation of ``column_bins_eval``'s averaged distributions."""
-        if self.hparams.mirror_average:
-            return self.bins.mean_of(self.column_bins_eval(images))
+        """(B, 3, S, S) -> (B, N) metres, with the network in eval mode and no gradients (mode restored)."""
         with evaluation_mode(self.net, inference=False):
             return self.predict_depth(images.to(self.device))
 
@@ -195,19 +193,9 @@ class F3LocLocalizer(L.LightningModule):
         return self.bins.quantile_of(self.column_bins_eval(images), quantile)
 
     def column_bins_eval(self, images: torch.Tensor) -> torch.Tensor:
-        """(B, 3, S, S) -> (B, N, K) each column's depth-bin probabilities (eval mode, no gradients); with
-        ``mirror_average`` the mean of the frame's and of its mirror image's (columns reversed back): the
-        network was trained on mirrored frames too, and the two passes' errors partly cancel."""
+        """(B, 3, S, S) -> (B, N, K) each column's depth-bin probabilities (eval mode, no gradients)."""
         with evaluation_mode(self.net, inference=False):
-            images = images.to(self.device)
-            return self._localization_probs(images, self.net(images))
-
-    def _localization_probs(self, images: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
-        """(B, N, K) the column distributions localization reads of frames whose network logits are given."""
-        probs = torch.softmax(logits, dim=-1)
-        if self.hparams.mirror_average:
-            probs = (probs + torch.softmax(self.net(images.flip(-1)), dim=-1).flip(-2)) / 2
-        return probs
+            return torch.softmax(self.net(images.to(self.device)), dim=-1)
 
     def matcher(self, table: RayTable, fov: float | None = None, temperature: float | None = None) -> TableMatcher:
         """A matcher of this model's ``observations`` (and of exact depths) against ``table`` (``fov`` degrees
