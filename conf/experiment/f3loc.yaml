@@ -6,6 +6,9 @@ defaults:
 experiment: f3loc
 task: localizer
 monitor: val/depth_l1
+model:
+  bin_weight: 0.5          # + the bins' cross-entropy: validation depth error 0.228 m against 0.253, R@0.5 m 33.8 against
+#                            27.0 % (71 / 36 frames, p = 0.0009), R@1 m 39.8 against 36.1 (71 / 52, p = 0.10); F3Loc: 0
 data:
   frame_stride: 1          # every frame of the default world (~56 k training frames) ...
   frames_per_epoch: 8000   # ... a new draw of 8 k of them every epoch
