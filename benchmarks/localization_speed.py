@@ -19,10 +19,9 @@ import argparse
 import time
 
 import numpy as np
-
-from flona.config import compose, to_dataclass
 import torch
 
+from flona.config import compose, to_dataclass
 from flona.localization import DepthBins, HistogramFilter, RayCaster, TableMatcher, build_table, floorplan_depths
 from flona.scenes import FurnitureConfig, LayoutConfig, floor_plan, generate_scene, map_frame_for
 from flona.scenes.layout import SIZE_CLASSES

@@ -41,8 +41,8 @@ class TableMatcher:
 
     An observation is (N,) column depths in metres (cost: the rays' L1, metres) or, with ``bin_edges``,
     (N, K) probabilities of each column's depth over the K bins those (K + 1,) metres bound (cost: the
-    negative log-likelihood, nats, of the table's depths; each ray's density mixed with ``floor`` x uniform
-    over the bins).
+    negative log-likelihood, nats, of the table's depths; each ray's bin probabilities mixed with ``floor`` x
+    uniform over the bins).
 
     ``fov``: horizontal field of view of the frames, degrees; ``num_columns``: columns per frame;
     ``ray_spacing``: degrees between rays (a multiple of the table's orientation step); ``num_rays``:
@@ -129,14 +129,10 @@ class TableMatcher:
         # the measure in which the network's errors are even (a density per metre would favour near depths)
         cost = -np.log(np.concatenate([rays, np.maximum(beyond, self.floor)[:, None]], axis=1)).astype(np.float32)
         index = self.table.binned_windows(self.offsets, scales, self.bin_edges)  # (V, C, O)
-        flat, _ = self.table.windows(self.offsets)
         total = np.zeros(index.shape[1:], np.float32)
         for k in range(len(index)):
             total += cost[k][index[k]]
-        gy, gx, n_orient = self.table.shape
-        out = np.full((gy * gx, n_orient), np.inf, dtype=np.float32)
-        out[flat] = total
-        return out.reshape(gy, gx, n_orient)
+        return self._on_table(total)
 
     def ray_l1(self, depths: np.ndarray) -> np.ndarray:
         """(N,) column depths, metres -> (Gy, Gx, O) float32 L1 distance (metres, summed over the rays) to
@@ -144,15 +140,20 @@ class TableMatcher:
         if np.ndim(depths) != 1:
             raise ValueError(f"expected the (N,) column depths of one frame, got shape {np.shape(depths)}")
         rays = np.minimum(self.rays_from_depths(depths), self.table.max_range).astype(np.float32)
-        flat, windows = self.table.windows(self.offsets)  # (V, C, O)
+        _, windows = self.table.windows(self.offsets)  # (V, C, O)
         l1, diff = np.zeros(windows.shape[1:], np.float32), np.empty(windows.shape[1:], np.float32)
         for k, ray in enumerate(rays):  # contiguous in-place passes: far faster than a sum over a short axis
             np.subtract(windows[k], ray, out=diff)
             np.abs(diff, out=diff)
             l1 += diff
+        return self._on_table(l1)
+
+    def _on_table(self, valid_costs: np.ndarray) -> np.ndarray:
+        """(C, O) costs of the table's valid cells (``RayTable.windows`` order) -> (Gy, Gx, O), +inf elsewhere."""
+        flat, _ = self.table.windows(self.offsets)
         gy, gx, n_orient = self.table.shape
         out = np.full((gy * gx, n_orient), np.inf, dtype=np.float32)
-        out[flat] = l1
+        out[flat] = valid_costs
         return out.reshape(gy, gx, n_orient)
 
     def nll_per_temperature(self, observation: np.ndarray, pose,
