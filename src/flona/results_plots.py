@@ -11,7 +11,7 @@ The folder is anything that holds evaluation run dirs, at any depth: ``make run`
 - ``episode_paths``: a run's episodes over the floor plan (``flona.evaluation.plots.plot_episodes`` when the
   run's dataset is found, else the run's own ``plots/episodes.png``);
 - ``paired_comparison``: two runs of the same episodes pair by pair (``flona.evaluation.comparison``);
-- ``localizer_recall``: a localizer's single-frame recall curve (``flona.localization.evaluation.plot_recall``).
+- ``localizer_recall``: a localizer's single-frame recall curve (``flona.localization.report.plot_recall``).
 
 Every function writes a PNG and returns its path; nothing here changes a run dir.
 """
@@ -243,7 +243,7 @@ def paired_comparison(a: Run, b: Run, out: str | Path, tau_d: str = "0.3") -> tu
 def localizer_recall(run: Run, out: str | Path) -> Path:
     """The single-frame recall of the localizer evaluated in ``run`` against the distance threshold (network,
     oracle, random pose, F3Loc's published points)."""
-    from flona.localization.evaluation import plot_recall
+    from flona.localization.report import plot_recall
 
     metrics = json.loads((run.path / LOCALIZATION).read_text(encoding="utf-8"))
     return plot_recall(metrics["recall_curve"], out)
