@@ -469,6 +469,36 @@ def test_training_route_cues_go_round_what_was_seen_on_the_way(micro_world):
     assert changed > 0
 
 
+def test_samples_carry_the_obstacle_depths_of_their_current_frame(micro_world):
+    """data.obstacle_columns: each sample's obstacle_depths are the rays of its frame t's columns cast on the
+    traversability map from the true pose (capped at the sighting range); furniture makes some nearer than the
+    floor plan's walls; without the head the key is absent, and a bad count is refused."""
+    from flona.planning.raycast import RayCaster, column_angles
+
+    ds = FloNaDataset(micro_world)
+    sampler = SegmentSampler(ds, SegmentConfig(horizon=8, image_size=32, inputs=RELATIVE, obstacle_columns=12))
+    plain = SegmentSampler(ds, SegmentConfig(horizon=8, image_size=32, inputs=RELATIVE))
+    scene = ds.scenes("val")[0].name  # the micro world's furniture is in view there
+    cap = RELATIVE.seen_range + RELATIVE.plan_margin
+    frame, plan = ds.map_frame(scene), ds.floor_plan(scene)
+    walls = RayCaster(plan, frame, cap)
+    nearer = 0
+    for k in ds.trajectory_ids(scene)[:3]:
+        traj = ds.trajectory(scene, k)
+        for t in range(0, len(traj) - 2, 16):
+            sample = sampler.sample(scene, k, t, len(traj) - 1)
+            depths = sample["obstacle_depths"]
+            assert depths.shape == (12,) and depths.dtype == np.float32 and (depths <= cap + 1e-6).all()
+            rays = trajectory_yaws(traj[t:t + 1])[0] + column_angles(12, 45.0)
+            on_plan = walls.cast(traj[t:t + 1, :2], rays[None])[0]
+            assert (depths <= on_plan + 0.02).all()  # the traversability map holds the plan's walls too
+            nearer += int((depths < on_plan - 0.1).any())
+            assert "obstacle_depths" not in plain.sample(scene, k, t, len(traj) - 1)
+    assert nearer > 0
+    with pytest.raises(ValueError, match="data.obstacle_columns"):
+        SegmentConfig(obstacle_columns=-2)
+
+
 def test_look_first_turns_the_robot_before_it_moves_out_of_view():
     from flona.evaluation.agents import look_first
 

@@ -104,6 +104,39 @@ def test_the_deviation_weight_counts_samples_that_leave_the_prior_more():
             tiny_policy(**kw, loss_weights=dict(deviation=bad))
 
 
+def test_the_obstacle_head_reads_the_current_frame_and_adds_its_l1():
+    """model.heads.obstacle_columns: an auxiliary head reads each column's obstacle depth from the current
+    frame's token; its L1 (metres, weighted by loss_weights.obstacle) joins the loss, the diffusion loss is
+    unchanged, training batches must carry obstacle_depths, and inference needs none."""
+    heads = dict(TINY["heads"], obstacle_columns=5, obstacle_hidden=[16])
+    plain, aux = tiny_policy(), tiny_policy(heads=heads, loss_weights=dict(obstacle=0.5))
+    aux.load_state_dict(plain.state_dict(), strict=False)  # the same networks but the head
+    batch = make_batch()
+    with pytest.raises(ValueError, match="obstacle_depths"):
+        aux(batch, generator=seeded())
+    batch["obstacle_depths"] = torch.rand(4, 5) * 3
+    loss_p, info_p = plain(batch, generator=seeded())
+    loss_a, info_a = aux(batch, generator=seeded())
+    assert torch.allclose(info_p["diffusion_loss"], info_a["diffusion_loss"])
+    with torch.no_grad():
+        tokens = aux.net.obs_encoder(batch["obs_images"])
+        expected = (aux.net.obstacle_head(tokens[:, -1]) - batch["obstacle_depths"]).abs().mean()
+    assert torch.allclose(info_a["obstacle_l1"], expected)
+    assert torch.allclose(loss_a, loss_p + 0.5 * expected, atol=1e-6)
+    # the head is psi's teacher only: the last frame's token alone feeds it
+    moved = dict(batch, obs_images=batch["obs_images"].clone())
+    moved["obs_images"][:, 0] += 1.0
+    assert torch.allclose(aux(moved, generator=seeded())[1]["obstacle_l1"], info_a["obstacle_l1"])
+    with pytest.raises(ValueError, match=r"batch\['obstacle_depths'\] must have shape \(4, 5\)"):
+        aux(dict(batch, obstacle_depths=torch.rand(4, 6)), generator=seeded())
+    inference = {k: v for k, v in batch.items() if k not in ("waypoints", "distance", "obstacle_depths")}
+    assert aux.predict_action_chunk(inference, generator=seeded()).shape == (4, H, 2)
+    with pytest.raises(ValueError, match="model.heads.obstacle_columns"):
+        tiny_policy(heads=dict(TINY["heads"], obstacle_columns=-1))
+    with pytest.raises(ValueError, match="model.loss_weights.obstacle"):
+        tiny_policy(loss_weights=dict(obstacle=float("nan")))
+
+
 def test_normalizer_rejects_bad_input():
     with pytest.raises(ValueError, match="high > low"):
         ActionNormalizer(low=[1, 1], high=[0, 2])

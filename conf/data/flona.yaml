@@ -10,6 +10,7 @@ distance_unit: frames      # frames (the authors' label) | metres
 recovery_episodes: true    # also draw from the world's off-path episodes (paper: false)
 recovery_share: 0.4        # share of each epoch's samples drawn from them
 recovery_start_prob: 0.5   # of those, the share at their turned, displaced first frame
+obstacle_columns: ${oc.select:model.heads.obstacle_columns,0}   # samples carry the obstacle head's labels
 pose_noise_std: 0.0        # metres of Gaussian noise on x and y of each training sample's input pose (labels stay
 #                            the true motion): training for a noisy pose source (pose=noisy); validation is noise-free
 inputs: ${oc.select:model.inputs,null}   # the policy's input settings (one builder for training and rollouts)

@@ -37,6 +37,9 @@ heads:
   distance_hidden: [64, 16]
   pose_hidden: [64, 16]
   detach_pose: false     # naive: true stops the diffusion gradient through the predicted pose
+  obstacle_columns: 0    # > 0: an auxiliary head reads, from the current frame's token, the distance to the nearest
+  obstacle_hidden: [256] #   obstacle along each of this many image columns (labels: rays on the traversability map,
+  #                        capped at inputs.seen_range + plan_margin); psi learns what the floor plan leaves out
 normalizer:              # robot-frame waypoints / spacing -> per-step deltas -> [-1, 1] from [low, high]
   spacing: 0.045
   low: [-2.5, -4.0]      # the authors' range (used when fit is false)
@@ -72,6 +75,7 @@ loss_weights:
   diffusion: 1.0         # authors' code: 0.999
   distance: 0.001
   pose: 0.005            # naive only
+  obstacle: 0.1          # the obstacle head's L1 (metres), with heads.obstacle_columns > 0
   deviation: 0.0         # a sample's diffusion loss weighs 1 + this x its expert's largest distance (metres) from
   #                        the prior (the route cue), so that the few samples that go round furniture count more
 optimizer:

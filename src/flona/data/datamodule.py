@@ -105,7 +105,7 @@ class FloNaDataModule(L.LightningDataModule):
     def __init__(self, root: str, context_size: int = 3, horizon: int = 32, image_size: int = 96,
                  goal_min_offset: int | None = None, goal_max_offset: int | None = None,
                  distance_unit: str = "frames", recovery_episodes: bool = False, recovery_share: float = 0.25,
-                 recovery_start_prob: float = 0.5, pose_noise_std: float = 0.0,
+                 recovery_start_prob: float = 0.5, pose_noise_std: float = 0.0, obstacle_columns: int = 0,
                  inputs: dict | None = None, batch_size: int = 32, num_workers: int = 2,
                  segments_per_episode: int = 8, val_samples: int = 256, train_split: str = "train",
                  val_split: str = "val", val_scenes: str | int | list[str] = AUTO, val_scenes_seed: int = 0,
@@ -119,7 +119,8 @@ class FloNaDataModule(L.LightningDataModule):
         self.root = Path(root)
         self.cfg = SegmentConfig(context_size, horizon, image_size, goal_min_offset, goal_max_offset, distance_unit,
                                  recovery_episodes, recovery_share, recovery_start_prob,
-                                 to_dataclass(InputConfig, inputs or {}, "model.inputs"), pose_noise_std)
+                                 to_dataclass(InputConfig, inputs or {}, "model.inputs"), pose_noise_std,
+                                 obstacle_columns)
         self.batch_size, self.num_workers, self.pin_memory = batch_size, num_workers, pin_memory
         self.segments_per_episode, self.val_samples = segments_per_episode, val_samples
         self.train_split, self.val_split, self.seed = train_split, val_split, seed

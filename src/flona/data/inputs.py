@@ -143,14 +143,23 @@ class PolicyInputs:
         points = poses[:, None, :2] + d[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
         return points[keep]
 
+    def obstacle_depths(self, scene: str, obstacles: np.ndarray, frame: MapFrame, poses: np.ndarray, columns: int,
+                        fov: float) -> np.ndarray:
+        """(P, columns) metres (or (columns,) for one (3,) pose) a perfect sensor reads from (P, 3)
+        ``poses`` [x, y, yaw]: the rays of ``columns`` columns over ``fov`` degrees cast on ``obstacles`` (the
+        traversability map), capped at ``seen_range`` + ``plan_margin``."""
+        angles = column_angles(columns, fov)
+        p = np.asarray(poses, np.float64).reshape(-1, 3)
+        depths = self._caster(scene, "obstacles", obstacles, frame).cast(p[:, :2], p[:, 2:3] + angles[None])
+        return depths.reshape(np.shape(poses)[:-1] + (columns,))
+
     def seen_from(self, scene: str, plan: np.ndarray, obstacles: np.ndarray, frame: MapFrame, poses: np.ndarray,
                   fov: float) -> np.ndarray:
         """(K, 2) sightings a perfect sensor reports from (P, 3) ``poses`` [x, y, yaw]: the rays of
         ``seen_columns`` columns over ``fov`` degrees cast on ``obstacles`` (the traversability map)."""
-        angles = column_angles(self.cfg.seen_columns, fov)
         poses = np.asarray(poses, np.float64).reshape(-1, 3)
-        distances = self._caster(scene, "obstacles", obstacles, frame).cast(poses[:, :2], poses[:, 2:3] + angles[None])
-        return self.sightings(scene, plan, frame, poses, angles, distances)
+        distances = self.obstacle_depths(scene, obstacles, frame, poses, self.cfg.seen_columns, fov)
+        return self.sightings(scene, plan, frame, poses, column_angles(self.cfg.seen_columns, fov), distances)
 
     def sighting_penalty(self, scene: str, plan: np.ndarray, frame: MapFrame, points: np.ndarray,
                          radius: float | None = None) -> np.ndarray:

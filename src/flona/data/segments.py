@@ -5,8 +5,10 @@ Off-path episodes of generated worlds (``FloNaDataset.recovery_episodes``) start
 path, turned away from it; their samples keep the goal of the episode they came from.
 
 A sample is the policy's input keys (``data.inputs.PolicyInputs``) and its labels: ``waypoints``
-(H_p, 2) m in the robot frame at t, held at the goal once it is reached, and ``distance`` () frames
-or metres to the goal.
+(H_p, 2) m in the robot frame at t, held at the goal once it is reached, ``distance`` () frames
+or metres to the goal, and with ``obstacle_columns`` > 0 ``obstacle_depths`` (N,) m: the distance to the
+nearest obstacle of the traversability map along each of frame t's N column rays, capped at the range
+the route memory reads sightings in (``inputs.seen_range`` + ``plan_margin``).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ class SegmentConfig:
     recovery_start_prob: float = 0.5  # of an off-path episode's samples, the share at its turned first frame
     inputs: InputConfig = field(default_factory=InputConfig)
     pose_noise_std: float = 0.0  # metres on x and on y of the input pose of training samples (0: the true pose)
+    obstacle_columns: int = 0  # > 0: samples carry obstacle_depths of this many columns (the obstacle head's labels)
 
     def __post_init__(self):
         if self.context_size < 0 or self.horizon < 1 or self.image_size < 16:
@@ -49,6 +52,8 @@ class SegmentConfig:
             raise ValueError(f"data.recovery_share must lie in [0, 1), got {self.recovery_share}")
         if not (np.isfinite(self.pose_noise_std) and self.pose_noise_std >= 0):
             raise ValueError(f"data.pose_noise_std must be a number >= 0 (metres), got {self.pose_noise_std}")
+        if not isinstance(self.obstacle_columns, int) or self.obstacle_columns < 0:
+            raise ValueError(f"data.obstacle_columns must be an integer >= 0, got {self.obstacle_columns!r}")
 
     @property
     def min_offset(self) -> int:
@@ -92,6 +97,22 @@ class SegmentSampler:
             self._maps[scene] = (self.ds.floor_plan(scene), self.ds.map_frame(scene))
         return self._maps[scene]
 
+    def scene_obstacles(self, scene: str) -> tuple[np.ndarray, float]:
+        """(traversability map (H, W) uint8, the camera's horizontal fov in degrees), read once."""
+        if scene not in self._obstacles:
+            meta = self.ds.scene_meta(scene) or {}
+            self._obstacles[scene] = (self.ds.trav_map(scene), float(meta.get("camera", {}).get("fov", 45.0)))
+        return self._obstacles[scene]
+
+    def obstacle_depths(self, scene: str, k: int, t: int) -> np.ndarray:
+        """(obstacle_columns,) float32 metres from frame t's true pose to the nearest obstacle along each column
+        ray (left to right), capped at the sensor's range."""
+        trav, fov = self.scene_obstacles(scene)
+        traj = self.trajectory(scene, k)
+        pose = np.array([*traj[t, :2], trajectory_yaws(traj[t:t + 1])[0]])
+        _, frame = self.scene_map(scene)
+        return self.inputs.obstacle_depths(scene, trav, frame, pose, self.cfg.obstacle_columns, fov).astype(np.float32)
+
     def seen_route_grid(self, scene: str, k: int, t: int, position: np.ndarray, goal: np.ndarray):
         """The route grid of sample (scene, k, t) going round what a perfect sensor saw from frames t,
         t - seen_every, ... of the episode (``inputs.seen_every``); None when it is 0, or when nothing seen
@@ -99,10 +120,7 @@ class SegmentSampler:
         every = self.inputs.cfg.seen_every
         if not (every and self.inputs.cfg.uses_route):
             return None
-        if scene not in self._obstacles:
-            meta = self.ds.scene_meta(scene) or {}
-            self._obstacles[scene] = (self.ds.trav_map(scene), float(meta.get("camera", {}).get("fov", 45.0)))
-        trav, fov = self._obstacles[scene]
+        trav, fov = self.scene_obstacles(scene)
         plan, frame = self.scene_map(scene)
         traj = self.trajectory(scene, k)
         frames = np.arange(t, -1, -every)[::-1]
@@ -168,6 +186,8 @@ class SegmentSampler:
         if images:
             context = [max(i, 0) for i in range(t - self.cfg.context_size, t + 1)]
             sample["obs_images"] = np.stack([self.inputs.frame(self.ds.frame(scene, k, i)) for i in context])
+            if self.cfg.obstacle_columns:
+                sample["obstacle_depths"] = self.obstacle_depths(scene, k, t)
         else:
             del sample["floor_plan"]
         sample["waypoints"] = waypoints

@@ -101,6 +101,7 @@ class FloDiffPolicy(L.LightningModule):
         if horizon % multiple:
             raise ValueError(f"model.horizon {horizon} must be divisible by {multiple} (U-Net down_dims)")
 
+        self.obstacle_columns = cfg["heads"].obstacle_columns  # > 0: training batches carry obstacle_depths
         self.net = FloDiffNet(variant, context_size, d_model, floor_plan_input,
                               cfg["encoder"], cfg["fusion"], cfg["unet"], cfg["heads"], self.relative_features)
         self.ema_net = copy.deepcopy(self.net).requires_grad_(False) if self.ema_cfg.enabled else None
@@ -127,7 +128,7 @@ class FloDiffPolicy(L.LightningModule):
         """The ``keys`` of ``batch`` as float32, after checking their shapes and values (``policies.batch``)."""
         b = batch[keys[0]].shape[0] if keys[0] in batch else 0
         shapes = batch_shapes(b, self.context_size, self.image_size, self.horizon, self.hparams.d_model,
-                              self.inputs_cfg.route_points)
+                              self.inputs_cfg.route_points, self.obstacle_columns)
         return checked_batch(batch, keys, shapes)
 
     @property
@@ -171,7 +172,7 @@ class FloDiffPolicy(L.LightningModule):
         if self.relative_features > 3:
             keys.append("route")
         if training:
-            keys += ["waypoints", "distance"]
+            keys += ["waypoints", "distance"] + (["obstacle_depths"] if self.obstacle_columns else [])
         return keys
 
     def _encode(self, net: FloDiffNet, batch: dict) -> Encoded:
@@ -243,6 +244,10 @@ class FloDiffPolicy(L.LightningModule):
         info = {"diffusion_loss": diffusion.detach(), "distance_loss": distance.detach(),
                 "clamped_share": self.normalizer.clamped_share(actions).detach(),
                 "distance_error": (predicted_distance - batch["distance"]).abs().mean().detach()}
+        if net.obstacle_head is not None:
+            obstacle = (net.obstacle_head(enc.tokens[:, -1]) - batch["obstacle_depths"]).abs().mean()
+            loss = loss + w.obstacle * obstacle
+            info["obstacle_l1"] = obstacle.detach()
         if enc.pose is not None:
             target = torch.cat([batch["position"], batch["heading_point"]], dim=1) / self.pose_scale
             pose = F.mse_loss(enc.pose, target)
@@ -297,8 +302,7 @@ class FloDiffPolicy(L.LightningModule):
         if "route" in batch:  # following the floor-plan route: what planning on the floor plan does
             references["route_"] = prior if self.action_prior == "route" else self._route_reference(batch)
         metrics = {k: info[k] for k in ("diffusion_loss", "distance_error", "clamped_share")}
-        if "pose_error" in info:
-            metrics["pose_error"] = info["pose_error"]
+        metrics.update({k: info[k] for k in ("pose_error", "obstacle_l1") if k in info})
         for name, pred in references.items():
             error = (pred - expert).norm(dim=-1)  # (B, H) metres
             metrics[f"{name}ade"], metrics[f"{name}fde"] = error.mean(), error[:, -1].mean()

@@ -18,6 +18,7 @@ class Encoded(NamedTuple):
     context: torch.Tensor            # (B, d_model) pooled transformer output
     cond: torch.Tensor               # (B, d_model) c_t after the pose/goal projection
     pose: torch.Tensor | None        # (B, 4) naive: predicted [position, heading point] / pose_scale
+    tokens: torch.Tensor             # (B, C+1, d_model) the frames' tokens, oldest first
 
 
 class FloDiffNet(nn.Module):
@@ -40,6 +41,9 @@ class FloDiffNet(nn.Module):
         self.unet = ConditionalUnet1D(action_dim=2, cond_dim=d_model, **dataclasses.asdict(unet))
         self.distance_head = MLPHead(d_model, 1, heads.distance_hidden)
         self.pose_head = MLPHead(d_model, 4, heads.pose_hidden) if variant == "naive" else None
+        # an auxiliary task for psi: the current frame's token must tell how far each column's obstacle is
+        self.obstacle_head = (MLPHead(d_model, heads.obstacle_columns, heads.obstacle_hidden)
+                              if heads.obstacle_columns else None)
         self.detach_pose = heads.detach_pose
 
     def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
@@ -66,10 +70,11 @@ class FloDiffNet(nn.Module):
             mask[:, -1] = True
         context = self.fusion(torch.cat([obs_tokens, plan_token[:, None]], dim=1), mask)
         if self.features is not None:
-            return Encoded(context, self.condition(torch.cat([context, self.features(features)], dim=1)), None)
+            return Encoded(context, self.condition(torch.cat([context, self.features(features)], dim=1)), None,
+                           obs_tokens)
         predicted = None
         if pose is None:
             predicted = self.pose_head(context)
             pose = predicted.detach() if self.detach_pose else predicted
         cond = self.condition(torch.cat([context, pose[:, :2], goal, pose[:, 2:]], dim=1))
-        return Encoded(context, cond, predicted)
+        return Encoded(context, cond, predicted, obs_tokens)

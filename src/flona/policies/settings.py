@@ -38,6 +38,13 @@ class HeadsConfig:
     distance_hidden: tuple[int, ...] = (64, 16)
     pose_hidden: tuple[int, ...] = (64, 16)
     detach_pose: bool = False    # naive: stop the diffusion loss's gradient through the predicted pose
+    obstacle_columns: int = 0    # > 0: an auxiliary head reads the obstacle depth of this many columns of the current
+    #                              frame from its token (supervised by the traversability map; 0: no head)
+    obstacle_hidden: tuple[int, ...] = (256,)
+
+    def __post_init__(self):
+        if not isinstance(self.obstacle_columns, int) or self.obstacle_columns < 0:
+            raise ValueError(f"model.heads.obstacle_columns must be an integer >= 0, got {self.obstacle_columns!r}")
 
 
 @dataclass
@@ -80,12 +87,15 @@ class LossWeights:
     diffusion: float = 1.0       # the authors' code: 0.999
     distance: float = 0.001
     pose: float = 0.005          # naive only
+    obstacle: float = 0.1        # the obstacle head's L1 (metres), with model.heads.obstacle_columns > 0
     deviation: float = 0.0       # each sample's diffusion loss weighs 1 + this x the largest distance (metres) of its
     #                              expert chunk from the prior (the route cue: avoidance samples count more); 0: plain mean
 
     def __post_init__(self):
         if not math.isfinite(self.deviation) or self.deviation < 0:
             raise ValueError(f"model.loss_weights.deviation must be a finite number >= 0, got {self.deviation}")
+        if not math.isfinite(self.obstacle) or self.obstacle < 0:
+            raise ValueError(f"model.loss_weights.obstacle must be a finite number >= 0, got {self.obstacle}")
 
 
 @dataclass
