@@ -34,7 +34,8 @@ evaluation:
   obstacles:              # sightings: the route cue avoids what the camera saw (route-cue agents only)
     sensor: none          # none | oracle (rays on the traversability map: the perfect sensor, a reference) |
     #                       depth_camera (a perfect depth camera: what the camera's view holds, a reference) |
-    #                       network (a trained obstacle-depth network: +experiment=obstacle_depth)
+    #                       network (a trained obstacle-depth network: +experiment=obstacle_depth) |
+    #                       policy (the obstacle head of the FloDiff checkpoint ckpt_path, model.heads.obstacle_columns)
     checkpoint: null      # sensor=network: <obstacle_depth run>/checkpoints/last.ckpt, or a list of them: an
     #                       ensemble (each column's bin distribution the mean of theirs)
     quantile: null        # sensor=network: each column's depth at this quantile of the network's bin distribution

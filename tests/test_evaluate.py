@@ -236,6 +236,43 @@ def test_route_follower_with_a_network_obstacle_sensor(micro_world, tmp_path):
     assert (tmp_path / "offline" / "obstacle_sensor.md").is_file()
 
 
+def test_a_policys_obstacle_head_as_the_sensor(micro_world, tmp_path):
+    """evaluation.obstacles.sensor=policy: the obstacle head of the FloDiff checkpoint ckpt_path reads each
+    column's distance from the current frame, for FloDiff and for the route follower; a checkpoint without the
+    head, or no checkpoint, is refused."""
+    from flona.data.transforms import prepare_image
+    from flona.evaluation.route_memory import PolicyObstacles
+
+    torch.manual_seed(0)
+    cfg = compose("train", ["+experiment=loc_gt", *TINY_MODEL, f"data.root={micro_world}",
+                            "model.heads.obstacle_columns=6"])
+    model = instantiate(cfg.model).eval()
+    path = tmp_path / "head.ckpt"
+    torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams),
+                "pytorch-lightning_version": L.__version__}, path)
+    frames = [SimpleNamespace(image=np.full((48, 48, 3), v, np.uint8)) for v in (40, 200)]
+    sensor = PolicyObstacles(model, fov=45.0)
+    got = sensor.distances(frames)
+    size = model.image_size
+    expected = model.obstacle_depths(torch.from_numpy(np.stack([prepare_image(f.image, size, square="crop")
+                                                                for f in frames])))
+    assert got.shape == (2, 6) and sensor.angles.shape == (6,)
+    np.testing.assert_allclose(got, expected.numpy(), rtol=1e-6)
+    args = ["evaluation.max_episodes=2", "evaluation.obstacles.sensor=policy", "logger=none", f"ckpt_path={path}"]
+    for experiment in ("loc_gt", "route_gt"):
+        metrics = evaluate(eval_cfg(tmp_path / experiment, micro_world, f"+experiment={experiment}", *args))
+        assert metrics["episodes"] == 2
+    plain = tmp_path / "plain.ckpt"
+    torch.manual_seed(0)
+    bare = random_policy("loc_gt", micro_world)
+    torch.save({"state_dict": bare.state_dict(), "hyper_parameters": dict(bare.hparams),
+                "pytorch-lightning_version": L.__version__}, plain)
+    with pytest.raises(ValueError, match="evaluation.obstacles.sensor.*no obstacle head"):
+        evaluate(eval_cfg(tmp_path / "bare", micro_world, "+experiment=route_gt", *args[:-1], f"ckpt_path={plain}"))
+    with pytest.raises(ValueError, match="ckpt_path"):
+        evaluate(eval_cfg(tmp_path / "none", micro_world, "+experiment=route_gt", *args[:-1]))
+
+
 def test_missing_checkpoint_is_named(micro_world, tmp_path):
     with pytest.raises(ValueError, match="ckpt_path"):
         evaluate(eval_cfg(tmp_path, micro_world, "+experiment=loc_gt"))

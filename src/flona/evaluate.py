@@ -15,19 +15,28 @@ from flona.io import atomic_write_json, read_image
 from flona.runs import build_loggers, ensure_world, log_images, resolve_run_dir, silence_library_noise
 
 
-def make_sensor(cfg: DictConfig, bench):
+SENSORS = ("none", "oracle", "depth_camera", "network", "policy")
+
+
+def make_sensor(cfg: DictConfig, bench, policy=None):
     """The obstacle sensor of the route memory (``evaluation.obstacles.sensor``): None, the oracle on the
-    benchmark scenes' traversability maps, a perfect depth camera, or a trained obstacle-depth network."""
-    from flona.evaluation.route_memory import DepthCameraObstacles, NetworkObstacles, OracleObstacles
+    benchmark scenes' traversability maps, a perfect depth camera, a trained obstacle-depth network, or the
+    obstacle head of ``policy`` (the FloDiff checkpoint ``ckpt_path``)."""
+    from flona.evaluation.route_memory import DepthCameraObstacles, NetworkObstacles, OracleObstacles, PolicyObstacles
 
     o = cfg.evaluation.obstacles
     if o.sensor in (None, "none"):
         return None
-    if o.sensor not in ("oracle", "depth_camera", "network"):
-        raise ConfigError("evaluation.obstacles.sensor must be none, oracle, depth_camera or network, got "
-                          f"{o.sensor!r}")
+    if o.sensor not in SENSORS:
+        raise ConfigError(f"evaluation.obstacles.sensor must be one of {', '.join(SENSORS)}, got {o.sensor!r}")
     if o.columns < 1:
         raise ConfigError(f"evaluation.obstacles.columns must be >= 1, got {o.columns}")
+    if o.sensor == "policy":
+        if policy is None:
+            raise ConfigError("evaluation.obstacles.sensor=policy reads the obstacle head of a FloDiff checkpoint: "
+                              "give ckpt_path")
+        with config_errors("evaluation.obstacles.sensor"):
+            return PolicyObstacles(policy, bench.camera.fov)
     if o.sensor == "network":
         return NetworkObstacles(o.checkpoint, cfg.evaluation.device, key="evaluation.obstacles.checkpoint",
                                 quantile=o.quantile)
@@ -45,7 +54,8 @@ def make_agent(cfg: DictConfig, bench=None):
     from flona.evaluation.agents import FloDiffAgent, LocAStarAgent, RouteAgent
 
     ev = cfg.evaluation
-    sensor = make_sensor(cfg, bench) if bench is not None else None
+    policy = _policy(cfg) if cfg.agent == "flodiff" or ev.obstacles.sensor == "policy" else None
+    sensor = make_sensor(cfg, bench, policy) if bench is not None else None
     if cfg.agent == "loc_astar":
         with config_errors("evaluation.loc_astar"):
             return LocAStarAgent(**OmegaConf.to_container(ev.loc_astar), horizon=int(cfg.data.horizon),
@@ -58,12 +68,6 @@ def make_agent(cfg: DictConfig, bench=None):
                           look_first_view=ev.look_first_view, sighting=_sighting_options(ev.obstacles))
     if cfg.agent != "flodiff":
         raise ConfigError(f"agent must be 'flodiff', 'loc_astar' or 'route', got {cfg.agent!r}")
-    read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))
-    from flona.policies import FloDiffPolicy
-
-    # eval mode once: a plan in training mode would switch every submodule's mode twice (5 % of a rollout)
-    policy = FloDiffPolicy.load_from_checkpoint(cfg.ckpt_path, map_location=ev.device).eval()
-    policy.set_sampler(ev.sampler, ev.diffusion_steps, keys=("evaluation.sampler", "evaluation.diffusion_steps"))
     return FloDiffAgent(policy, context_size=policy.hparams.context_size, image_size=policy.hparams.image_size,
                         num_samples=int(ev.num_samples), device=ev.device,
                         policy_batch_size=int(ev.policy_batch_size),
@@ -71,6 +75,19 @@ def make_agent(cfg: DictConfig, bench=None):
                         bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
                         look_first_view=ev.look_first_view, sighting=_sighting_options(ev.obstacles),
                         sample_choice=str(ev.sample_choice), clear_margin=float(cfg.rollout.robot_radius))
+
+
+def _policy(cfg: DictConfig):
+    """The FloDiff policy of ``ckpt_path`` (of the experiment's ``model.variant``), in eval mode, with the
+    evaluation's sampler."""
+    read_checkpoint(cfg.ckpt_path, "flodiff", "ckpt_path", variant=cfg.model.get("variant"))
+    from flona.policies import FloDiffPolicy
+
+    ev = cfg.evaluation
+    # eval mode once: a plan in training mode would switch every submodule's mode twice (5 % of a rollout)
+    policy = FloDiffPolicy.load_from_checkpoint(cfg.ckpt_path, map_location=ev.device).eval()
+    policy.set_sampler(ev.sampler, ev.diffusion_steps, keys=("evaluation.sampler", "evaluation.diffusion_steps"))
+    return policy
 
 
 def _sighting_options(obstacles: DictConfig) -> dict:

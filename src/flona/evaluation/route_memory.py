@@ -146,6 +146,29 @@ class NetworkObstacles:
         return depth.float().cpu().numpy() / np.cos(self.angles)[None]
 
 
+class PolicyObstacles:
+    """A FloDiff policy's own obstacle head (``model.heads.obstacle_columns``) as the sensor: each column's
+    distance along its ray read from the current frame's token, over the camera's ``fov`` degrees."""
+
+    uses_images = True
+
+    def __init__(self, policy, fov: float):
+        if not policy.obstacle_columns:
+            raise ValueError("evaluation.obstacles.sensor=policy: the checkpoint has no obstacle head (train with "
+                             "model.heads.obstacle_columns=40)")
+        self.policy = policy
+        self.angles = column_angles(policy.obstacle_columns, fov)
+
+    def distances(self, observations: list[Observation]) -> np.ndarray:
+        import torch
+
+        from flona.data.transforms import prepare_image
+
+        size = self.policy.image_size
+        frames = torch.from_numpy(np.stack([prepare_image(o.image, size, square="crop") for o in observations]))
+        return self.policy.obstacle_depths(frames.to(self.policy.device)).float().cpu().numpy()
+
+
 def _sensor_layout(trained) -> tuple:
     h, b = trained.model.hparams, trained.model.bins
     return (int(h.num_columns), float(h.fov), trained.image_size, len(b), b.d_min, b.d_max, b.exponent)

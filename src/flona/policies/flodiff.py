@@ -356,6 +356,15 @@ class FloDiffPolicy(L.LightningModule):
         with self._inference() as net:
             return net.encode_frames(frames.float())
 
+    def obstacle_depths(self, frames: torch.Tensor) -> torch.Tensor:
+        """(N, 3, S, S) normalised frames -> (N, obstacle_columns) metres to the nearest obstacle along each
+        column's ray, read by the obstacle head (``model.heads.obstacle_columns``) from each frame's token."""
+        if not self.obstacle_columns:
+            raise ValueError("this policy has no obstacle head (trained with model.heads.obstacle_columns=0)")
+        tokens = self.encode_frames(frames)
+        with self._inference() as net:
+            return net.obstacle_head(tokens)
+
     def encode_floor_plan(self, floor_plan: torch.Tensor, current_frame: torch.Tensor | None = None) -> torch.Tensor:
         """(B, 3, S, S) normalised floor plans [+ (B, 3, S, S) current frames, needed when
         ``plan_token_source`` is ``"rgb_and_plan"``] -> (B, d_model) ``plan_token``."""
