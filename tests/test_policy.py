@@ -406,7 +406,8 @@ def test_model_configs_compose_and_instantiate(name, variant):
                                                    "model.encoder.name=test_efficientnet"])
     policy = instantiate(cfg.model)
     assert isinstance(policy, FloDiffPolicy) and policy.variant == variant
-    assert policy.hparams["loss_weights"] == {"diffusion": 1.0, "distance": 0.001, "pose": 0.005, "deviation": 0.0}
+    assert policy.hparams["loss_weights"] == {"diffusion": 1.0, "distance": 0.001, "pose": 0.005, "obstacle": 0.1,
+                                             "deviation": 0.0}
     loss, _ = policy(make_batch(2) | {"waypoints": torch.zeros(2, 32, 2)})
     assert torch.isfinite(loss)
 
