@@ -104,11 +104,13 @@ def test_the_deviation_weight_counts_samples_that_leave_the_prior_more():
             tiny_policy(**kw, loss_weights=dict(deviation=bad))
 
 
-def test_the_obstacle_head_reads_the_current_frame_and_adds_its_l1():
+@pytest.mark.parametrize("reads", ["token", "features"])
+def test_the_obstacle_head_reads_the_current_frame_and_adds_its_l1(reads):
     """model.heads.obstacle_columns: an auxiliary head reads each column's obstacle depth from the current
-    frame's token; its L1 (metres, weighted by loss_weights.obstacle) joins the loss, the diffusion loss is
-    unchanged, training batches must carry obstacle_depths, and inference needs none."""
-    heads = dict(TINY["heads"], obstacle_columns=5, obstacle_hidden=[16])
+    frame (its token, or psi's feature map with obstacle_input=features); its L1 (metres, weighted by
+    loss_weights.obstacle) joins the loss, the diffusion loss is unchanged, training batches must carry
+    obstacle_depths, and inference needs none."""
+    heads = dict(TINY["heads"], obstacle_columns=5, obstacle_hidden=[16], obstacle_input=reads)
     plain, aux = tiny_policy(), tiny_policy(heads=heads, loss_weights=dict(obstacle=0.5))
     aux.load_state_dict(plain.state_dict(), strict=False)  # the same networks but the head
     batch = make_batch()
@@ -119,8 +121,13 @@ def test_the_obstacle_head_reads_the_current_frame_and_adds_its_l1():
     loss_a, info_a = aux(batch, generator=seeded())
     assert torch.allclose(info_p["diffusion_loss"], info_a["diffusion_loss"])
     with torch.no_grad():
-        tokens = aux.net.obs_encoder(batch["obs_images"])
-        expected = (aux.net.obstacle_head(tokens[:, -1]) - batch["obstacle_depths"]).abs().mean()
+        current = batch["obs_images"][:, -1]
+        read = (aux.net.obstacle_head(aux.net.obs_encoder(batch["obs_images"])[:, -1]) if reads == "token" else
+                aux.net.obstacle_head(aux.net.obs_encoder.encoder.feature_map(current, -2)))
+        expected = (read - batch["obstacle_depths"]).abs().mean()
+        aux.eval()
+        torch.testing.assert_close(aux.obstacle_depths(current), read)
+        aux.train()
     assert torch.allclose(info_a["obstacle_l1"], expected)
     assert torch.allclose(loss_a, loss_p + 0.5 * expected, atol=1e-6)
     # the head is psi's teacher only: the last frame's token alone feeds it
@@ -133,6 +140,8 @@ def test_the_obstacle_head_reads_the_current_frame_and_adds_its_l1():
     assert aux.predict_action_chunk(inference, generator=seeded()).shape == (4, H, 2)
     with pytest.raises(ValueError, match="model.heads.obstacle_columns"):
         tiny_policy(heads=dict(TINY["heads"], obstacle_columns=-1))
+    with pytest.raises(ValueError, match="model.heads.obstacle_input"):
+        tiny_policy(heads=dict(TINY["heads"], obstacle_columns=5, obstacle_input="pixels"))
     with pytest.raises(ValueError, match="model.loss_weights.obstacle"):
         tiny_policy(loss_weights=dict(obstacle=float("nan")))
 

@@ -40,6 +40,8 @@ heads:
   obstacle_columns: 0    # > 0: an auxiliary head reads, from the current frame's token, the distance to the nearest
   obstacle_hidden: [256] #   obstacle along each of this many image columns (labels: rays on the traversability map,
   #                        capped at inputs.seen_range + plan_margin); psi learns what the floor plan leaves out
+  obstacle_input: token  # token: an MLP (obstacle_hidden) on the frame's token | features: one attention query per
+  obstacle_feature_index: -2  # column over psi's feature stage of this index (-2: stride 16), as the localizer reads
 normalizer:              # robot-frame waypoints / spacing -> per-step deltas -> [-1, 1] from [low, high]
   spacing: 0.045
   low: [-2.5, -4.0]      # the authors' range (used when fit is false)

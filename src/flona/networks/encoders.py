@@ -67,6 +67,20 @@ class ImageEncoder(nn.Module):
             images = images.contiguous(memory_format=torch.channels_last)
         return self.project(self.backbone(images))
 
+    def feature_channels(self, index: int) -> int:
+        """Channels of the backbone's feature stage ``index`` (timm's ``feature_info``; -1 = the last)."""
+        return self.backbone.feature_info[index]["num_chs"]
+
+    def feature_map(self, images: torch.Tensor, index: int) -> torch.Tensor:
+        """(N, in_chans, S, S) -> (N, C, h, w) the backbone's feature stage ``index`` (-2: stride 16 for the
+        timm CNNs used here); the backbone stops there."""
+        if images.ndim != 4 or images.shape[1] != self.in_chans:
+            raise ValueError(f"expected images (N, {self.in_chans}, S, S), got {tuple(images.shape)}")
+        if self.channels_last:
+            images = images.contiguous(memory_format=torch.channels_last)
+        return self.backbone.forward_intermediates(images, indices=[index], intermediates_only=True,
+                                                   stop_early=True)[0]
+
 
 class ObservationEncoder(nn.Module):
     """psi: (B, T, 3, S, S) frames -> (B, T, d_model) tokens, one shared encoder for every frame."""

@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from flona.networks import ConditionalUnet1D, ContextFusion, FloorPlanEncoder, MLPHead, ObservationEncoder
+from flona.networks.columns import ColumnDistanceHead
 from flona.policies.settings import EncoderConfig, FusionConfig, HeadsConfig, UNetConfig
 
 
@@ -41,14 +42,28 @@ class FloDiffNet(nn.Module):
         self.unet = ConditionalUnet1D(action_dim=2, cond_dim=d_model, **dataclasses.asdict(unet))
         self.distance_head = MLPHead(d_model, 1, heads.distance_hidden)
         self.pose_head = MLPHead(d_model, 4, heads.pose_hidden) if variant == "naive" else None
-        # an auxiliary task for psi: the current frame's token must tell how far each column's obstacle is
-        self.obstacle_head = (MLPHead(d_model, heads.obstacle_columns, heads.obstacle_hidden)
-                              if heads.obstacle_columns else None)
+        # an auxiliary task for psi: the current frame must tell how far each column's obstacle is
+        self.obstacle_input, self.obstacle_feature_index = heads.obstacle_input, heads.obstacle_feature_index
+        self.obstacle_head = None
+        if heads.obstacle_columns and heads.obstacle_input == "token":
+            self.obstacle_head = MLPHead(d_model, heads.obstacle_columns, heads.obstacle_hidden)
+        elif heads.obstacle_columns:
+            channels = self.obs_encoder.encoder.feature_channels(heads.obstacle_feature_index)
+            self.obstacle_head = ColumnDistanceHead(channels, heads.obstacle_columns)
         self.detach_pose = heads.detach_pose
 
     def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
         """psi on single frames: (N, 3, S, S) normalised frames -> (N, d_model) tokens (each frame alone)."""
         return self.obs_encoder.encoder(frames)
+
+    def obstacle_depths(self, frames: torch.Tensor, tokens: torch.Tensor | None = None) -> torch.Tensor:
+        """The obstacle head: (N, 3, S, S) normalised frames [and their (N, d_model) tokens, if at hand] ->
+        (N, obstacle_columns) metres to the nearest obstacle along each column's ray."""
+        if self.obstacle_head is None:
+            raise ValueError("this network has no obstacle head (model.heads.obstacle_columns=0)")
+        if self.obstacle_input == "token":
+            return self.obstacle_head(self.encode_frames(frames) if tokens is None else tokens)
+        return self.obstacle_head(self.obs_encoder.encoder.feature_map(frames, self.obstacle_feature_index))
 
     def encode_floor_plan(self, floor_plan: torch.Tensor, current_frame: torch.Tensor | None) -> torch.Tensor:
         """phi: (B, 3, S, S) floor plan [+ (B, 3, S, S) current frame with rgb_and_plan] -> (B, d_model)."""

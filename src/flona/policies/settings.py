@@ -33,6 +33,9 @@ class UNetConfig:
     film_scale: bool = False     # False: additive FiLM (the authors' code); True: scale and bias
 
 
+OBSTACLE_INPUTS = ("token", "features")
+
+
 @dataclass
 class HeadsConfig:
     distance_hidden: tuple[int, ...] = (64, 16)
@@ -40,11 +43,16 @@ class HeadsConfig:
     detach_pose: bool = False    # naive: stop the diffusion loss's gradient through the predicted pose
     obstacle_columns: int = 0    # > 0: an auxiliary head reads the obstacle depth of this many columns of the current
     #                              frame from its token (supervised by the traversability map; 0: no head)
-    obstacle_hidden: tuple[int, ...] = (256,)
+    obstacle_hidden: tuple[int, ...] = (256,)  # the token's MLP (obstacle_input token)
+    obstacle_input: str = "token"  # token: the frame's token through an MLP | features: one attention query per
+    #                                column over psi's feature stage obstacle_feature_index (the localizer's readout)
+    obstacle_feature_index: int = -2  # timm feature stage (-2: stride 16)
 
     def __post_init__(self):
         if not isinstance(self.obstacle_columns, int) or self.obstacle_columns < 0:
             raise ValueError(f"model.heads.obstacle_columns must be an integer >= 0, got {self.obstacle_columns!r}")
+        if self.obstacle_input not in OBSTACLE_INPUTS:
+            raise ValueError(f"model.heads.obstacle_input must be one of {OBSTACLE_INPUTS}, got {self.obstacle_input!r}")
 
 
 @dataclass
