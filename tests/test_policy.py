@@ -142,6 +142,8 @@ def test_the_obstacle_head_reads_the_current_frame_and_adds_its_l1(reads):
         tiny_policy(heads=dict(TINY["heads"], obstacle_columns=-1))
     with pytest.raises(ValueError, match="model.heads.obstacle_input"):
         tiny_policy(heads=dict(TINY["heads"], obstacle_columns=5, obstacle_input="pixels"))
+    with pytest.raises(ValueError, match="model.heads.obstacle_feature_index"):
+        tiny_policy(heads=dict(TINY["heads"], obstacle_columns=5, obstacle_input="features", obstacle_feature_index=9))
     with pytest.raises(ValueError, match="model.loss_weights.obstacle"):
         tiny_policy(loss_weights=dict(obstacle=float("nan")))
 

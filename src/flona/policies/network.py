@@ -48,6 +48,10 @@ class FloDiffNet(nn.Module):
         if heads.obstacle_columns and heads.obstacle_input == "token":
             self.obstacle_head = MLPHead(d_model, heads.obstacle_columns, heads.obstacle_hidden)
         elif heads.obstacle_columns:
+            stages = len(self.obs_encoder.encoder.backbone.feature_info)
+            if not -stages <= heads.obstacle_feature_index < stages:
+                raise ValueError(f"model.heads.obstacle_feature_index must name one of psi's {stages} feature "
+                                 f"stages (-{stages} to {stages - 1}), got {heads.obstacle_feature_index}")
             channels = self.obs_encoder.encoder.feature_channels(heads.obstacle_feature_index)
             self.obstacle_head = ColumnDistanceHead(channels, heads.obstacle_columns)
         self.detach_pose = heads.detach_pose
