@@ -37,7 +37,7 @@ heads:
   distance_hidden: [64, 16]
   pose_hidden: [64, 16]
   detach_pose: false     # naive: true stops the diffusion gradient through the predicted pose
-  obstacle_columns: 0    # > 0: an auxiliary head reads, from the current frame's token, the distance to the nearest
+  obstacle_columns: 0    # > 0: an auxiliary head reads, from the current frame, the distance to the nearest
   obstacle_hidden: [256] #   obstacle along each of this many image columns (labels: rays on the traversability map,
   #                        capped at inputs.seen_range + plan_margin); psi learns what the floor plan leaves out
   obstacle_input: token  # token: an MLP (obstacle_hidden) on the frame's token | features: one attention query per

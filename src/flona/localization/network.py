@@ -7,7 +7,6 @@ import math
 
 import timm
 import torch
-from torch import nn
 
 from flona.networks.columns import ColumnAttention
 
@@ -31,9 +30,8 @@ class ColumnDepthNet(ColumnAttention):
         else:
             cnn = timm.create_model(backbone, pretrained=pretrained, num_classes=0)
             channels = cnn.num_features
-        super().__init__(channels, num_columns, embed_dim, num_heads, dropout)
+        super().__init__(channels, num_columns, num_bins, embed_dim, num_heads, dropout)
         self.features_only, self.backbone, self.num_bins = features_only, cnn, num_bins
-        self.head = nn.Sequential(nn.Linear(embed_dim, embed_dim), nn.GELU(), nn.Linear(embed_dim, num_bins))
 
     def feature_map(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, S, S) -> (B, C, h, w) backbone features."""
@@ -53,4 +51,4 @@ class ColumnDepthNet(ColumnAttention):
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images must be (B, 3, S, S), got shape {tuple(images.shape)}")
-        return self.head(self.attend(self.feature_map(images)))
+        return self.read(self.feature_map(images))

@@ -24,10 +24,10 @@ def positional_encoding_2d(height: int, width: int, dim: int, device=None) -> to
 
 
 class ColumnAttention(nn.Module):
-    """(B, channels, h, w) feature map -> (B, num_columns, embed_dim): one feature per image column (column 0 =
-    the left edge), each a learned query's attention over the projected, position-encoded map."""
+    """(B, channels, h, w) feature map -> (B, num_columns, outputs): one reading per image column (column 0 = the
+    left edge), each a learned query's attention over the projected, position-encoded map, then a small MLP."""
 
-    def __init__(self, channels: int, num_columns: int, embed_dim: int = 128, num_heads: int = 8,
+    def __init__(self, channels: int, num_columns: int, outputs: int, embed_dim: int = 128, num_heads: int = 8,
                  dropout: float = 0.0):
         super().__init__()
         if num_columns < 1:
@@ -39,8 +39,9 @@ class ColumnAttention(nn.Module):
         self.queries = nn.Parameter(torch.randn(num_columns, embed_dim) * 0.02)
         self.attention = nn.MultiheadAttention(embed_dim, num_heads, dropout=dropout, batch_first=True)
         self.norm = nn.LayerNorm(embed_dim)
+        self.head = nn.Sequential(nn.Linear(embed_dim, embed_dim), nn.GELU(), nn.Linear(embed_dim, outputs))
 
-    def attend(self, feats: torch.Tensor) -> torch.Tensor:
+    def read(self, feats: torch.Tensor) -> torch.Tensor:
         if feats.ndim != 4 or feats.shape[1] != self.proj.in_features:
             raise ValueError(f"expected a feature map (B, {self.proj.in_features}, h, w), got {tuple(feats.shape)}")
         b, _, h, w = feats.shape
@@ -48,15 +49,14 @@ class ColumnAttention(nn.Module):
         tokens = tokens + positional_encoding_2d(h, w, self.embed_dim, feats.device).to(tokens.dtype)
         queries = self.queries.unsqueeze(0).expand(b, -1, -1)
         attended, _ = self.attention(queries, tokens, tokens, need_weights=False)  # (B, N, D)
-        return self.norm(attended + queries)
+        return self.head(self.norm(attended + queries))
 
 
 class ColumnDistanceHead(ColumnAttention):
     """(B, channels, h, w) feature map -> (B, num_columns) one distance per image column (metres)."""
 
     def __init__(self, channels: int, num_columns: int, embed_dim: int = 128, num_heads: int = 8):
-        super().__init__(channels, num_columns, embed_dim, num_heads)
-        self.head = nn.Sequential(nn.Linear(embed_dim, embed_dim), nn.GELU(), nn.Linear(embed_dim, 1))
+        super().__init__(channels, num_columns, 1, embed_dim, num_heads)
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
-        return self.head(self.attend(feats)).squeeze(-1)
+        return self.read(feats).squeeze(-1)

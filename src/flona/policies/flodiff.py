@@ -343,27 +343,33 @@ class FloDiffPolicy(L.LightningModule):
         total, clamped = self._sampling_counts.tolist()
         return clamped / total
 
-    def _inference(self, frames: torch.Tensor | None = None):
-        """The inference net in eval mode (``evaluation_mode``), after checking ``frames`` (N, 3, S, S)."""
-        s = self.image_size
-        if frames is not None and (frames.ndim != 4 or tuple(frames.shape[1:]) != (3, s, s)):
-            raise ValueError(f"frames must have shape (N, 3, {s}, {s}), got {tuple(frames.shape)}")
+    def _inference(self):
+        """The inference net in eval mode (``evaluation_mode``)."""
         return evaluation_mode(self.inference_net)
+
+    def _checked_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        """``frames`` as float32 after checking they are (N, 3, S, S)."""
+        s = self.image_size
+        if frames.ndim != 4 or tuple(frames.shape[1:]) != (3, s, s):
+            raise ValueError(f"frames must have shape (N, 3, {s}, {s}), got {tuple(frames.shape)}")
+        return frames.float()
 
     def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
         """(N, 3, S, S) normalised frames -> (N, d_model) observation tokens, each frame encoded alone
         (stack C+1 of them, oldest first, as ``obs_tokens``). Float bits may differ with N (the kernels'
         blocking): encode in batches of one fixed N where bitwise repetition matters."""
-        with self._inference(frames) as net:
-            return net.encode_frames(frames.float())
+        frames = self._checked_frames(frames)
+        with self._inference() as net:
+            return net.encode_frames(frames)
 
     def obstacle_depths(self, frames: torch.Tensor) -> torch.Tensor:
         """(N, 3, S, S) normalised frames -> (N, obstacle_columns) metres to the nearest obstacle along each
         column's ray, read by the obstacle head (``model.heads.obstacle_columns``, ``obstacle_input``)."""
         if not self.obstacle_columns:
             raise ValueError("this policy has no obstacle head (trained with model.heads.obstacle_columns=0)")
-        with self._inference(frames) as net:
-            return net.obstacle_depths(frames.float())
+        frames = self._checked_frames(frames)
+        with self._inference() as net:
+            return net.obstacle_depths(frames)
 
     def encode_floor_plan(self, floor_plan: torch.Tensor, current_frame: torch.Tensor | None = None) -> torch.Tensor:
         """(B, 3, S, S) normalised floor plans [+ (B, 3, S, S) current frames, needed when

@@ -42,7 +42,7 @@ class HeadsConfig:
     pose_hidden: tuple[int, ...] = (64, 16)
     detach_pose: bool = False    # naive: stop the diffusion loss's gradient through the predicted pose
     obstacle_columns: int = 0    # > 0: an auxiliary head reads the obstacle depth of this many columns of the current
-    #                              frame from its token (supervised by the traversability map; 0: no head)
+    #                              frame (obstacle_input; supervised by the traversability map; 0: no head)
     obstacle_hidden: tuple[int, ...] = (256,)  # the token's MLP (obstacle_input token)
     obstacle_input: str = "token"  # token: the frame's token through an MLP | features: one attention query per
     #                                column over psi's feature stage obstacle_feature_index (the localizer's readout)
