@@ -414,13 +414,14 @@ class TraversabilityOracle(F3LocLocalizer):
 
 
 def test_a_perfect_obstacle_sensor_scores_full_recall_and_no_false_sightings(micro_world, tmp_path, monkeypatch):
+    from flona.evaluation.route_memory import NetworkObstacles, PolicyObstacles
     from flona.localization.obstacle_evaluation import evaluate_obstacle_sensor
 
     tagged_frames(monkeypatch)
     reader = FloNaDataset(micro_world)
     size = reader.frame(reader.scenes("test")[0].name, 0, 0).shape[0]
-    sensor = TrainedLocalizer(TraversabilityOracle(reader, size, 45.0), size, TableSpec(), "traversability")
-    metrics = evaluate_obstacle_sensor(sensor, micro_world, tmp_path, frames_per_scene=40, seed=0)
+    oracle = TrainedLocalizer(TraversabilityOracle(reader, size, 45.0), size, TableSpec(), "traversability")
+    metrics = evaluate_obstacle_sensor(NetworkObstacles(oracle), micro_world, tmp_path, frames_per_scene=40, seed=0)
     s = metrics["scores"]
     assert s["true_sightings"] > 0, "the micro world's test frames should see some furniture"
     assert s["recall"] == 100 and s["false_on_plan_walls"] == 0 and s["false_on_all"] == 0
@@ -430,5 +431,7 @@ def test_a_perfect_obstacle_sensor_scores_full_recall_and_no_false_sightings(mic
     by_kind = s["recall_by_kind"]  # the micro world names its parts: every true sighting is of a kind
     assert by_kind and all(v["recall"] == 100 for v in by_kind.values())
     assert sum(v["sightings"] for v in by_kind.values()) == s["true_sightings"] and "other" not in by_kind
-    with pytest.raises(ValueError, match="no obstacle sensor"):
-        evaluate_obstacle_sensor(TrainedLocalizer(sensor.model, size, TableSpec()), micro_world, tmp_path)
+    with pytest.raises(ValueError, match="sees no furniture"):  # a localizer of the floor plan
+        NetworkObstacles(TrainedLocalizer(oracle.model, size, TableSpec()))
+    with pytest.raises(ValueError, match="90 deg"):  # a sensor of another camera
+        evaluate_obstacle_sensor(PolicyObstacles(SimpleNamespace(obstacle_columns=4), 90.0), micro_world, tmp_path)

@@ -41,12 +41,15 @@ def kind_of(checkpoint: dict) -> str | None:
     return next((name for name, kind in KINDS.items() if kind.marker in hparams), None)
 
 
-def read_checkpoint(path: str | Path | None, kind: str, key: str = "ckpt_path", variant: str | None = None) -> dict:
+def read_checkpoint(path: str | Path | None, kind: str | tuple[str, ...], key: str = "ckpt_path",
+                    variant: str | None = None) -> dict:
     """The checkpoint dict at ``path`` once it is known to be a Lightning checkpoint of ``kind`` ('flodiff' |
-    'localizer'), and for a FloDiff policy of ``variant`` when given; else a ``CheckpointError`` that names
-    the config ``key``, the file and what was expected."""
-    expected = KINDS[kind]
-    wanted = expected.what + (f" of variant '{variant}'" if variant else "")
+    'localizer', or a tuple of kinds that will do: ``kind_of`` tells which it is), and for a FloDiff policy of
+    ``variant`` when given; else a ``CheckpointError`` that names the config ``key``, the file and what was
+    expected."""
+    kinds = (kind,) if isinstance(kind, str) else tuple(kind)
+    expected = KINDS[kinds[0]]
+    wanted = " or ".join(KINDS[k].what for k in kinds) + (f" of variant '{variant}'" if variant else "")
     if path is None or str(path).strip() in ("", "None", "null"):
         raise CheckpointError(f"{key} is required: set {key}=<run dir>/checkpoints/last.ckpt of {wanted} "
                               f"(train one with {expected.train})")
@@ -72,7 +75,7 @@ def read_checkpoint(path: str | Path | None, kind: str, key: str = "ckpt_path", 
         raise CheckpointError(f"{key}: {path} is not a Lightning checkpoint (no state_dict / hyper_parameters); "
                               f"expected {wanted}")
     found = kind_of(ckpt)
-    if found != kind:
+    if found not in kinds:
         holds = KINDS[found].what if found else "a model flona does not know"
         raise CheckpointError(f"{key}: {path} holds {holds}, expected {wanted} (train one with {expected.train})")
     got = ckpt["hyper_parameters"].get("variant")

@@ -102,53 +102,62 @@ class NetworkObstacles:
     the current frame's predicted planar depth per column (the bins' expectation, or with ``quantile`` the
     depth at that quantile of their distribution: lower is more cautious), turned into the distance along the
     column's ray. Several checkpoints make an ensemble: each column's bin distribution is the mean of theirs
-    (a mixture), read out the same way."""
+    (a mixture), read out the same way. ``checkpoint``: a path, a list of paths, or loaded localizers
+    (``TrainedLocalizer``)."""
 
     uses_images = True
 
     def __init__(self, checkpoint, device: str = "cpu", key: str = "checkpoint", quantile: float | None = None):
         from flona.errors import CheckpointError
-        from flona.localization.checkpoint import load_localizer
+        from flona.localization.checkpoint import TrainedLocalizer, load_localizer
 
-        single = checkpoint is None or isinstance(checkpoint, (str, os.PathLike))
+        single = checkpoint is None or isinstance(checkpoint, (str, os.PathLike, TrainedLocalizer))
         paths = [checkpoint] if single else list(checkpoint)
         if not paths:
             raise ValueError(f"{key}: give a checkpoint path or a list of them, got none")
-        self.members = [load_localizer(path, device, key) for path in paths]
-        for path, trained in zip(paths, self.members):
+        self.members = [p if isinstance(p, TrainedLocalizer) else load_localizer(p, device, key) for p in paths]
+        names = [str(p) if not isinstance(p, TrainedLocalizer) else "(in memory)" for p in paths]
+        for name, trained in zip(names, self.members):
             if trained.depth_map != "traversability":
-                raise CheckpointError(f"{key}={path}: a localizer trained on floor-plan depths (data.depth_map="
+                raise CheckpointError(f"{key}={name}: a localizer trained on floor-plan depths (data.depth_map="
                                       f"{trained.depth_map}) sees no furniture; train the obstacle sensor with "
                                       "python -m flona.train +experiment=obstacle_depth")
         if quantile is not None and not 0 < quantile < 1:
             raise ValueError(f"evaluation.obstacles.quantile must lie in (0, 1) or be null, got {quantile}")
         first = self.members[0]
         h = first.model.hparams
-        for path, trained in zip(paths[1:], self.members[1:]):
+        for name, trained in zip(names[1:], self.members[1:]):
             if _sensor_layout(trained) != _sensor_layout(first):
-                raise CheckpointError(f"{key}: {path} reads (columns, fov, image size, bins) "
-                                      f"{_sensor_layout(trained)}, {paths[0]} {_sensor_layout(first)}; an "
+                raise CheckpointError(f"{key}: {name} reads (columns, fov, image size, bins) "
+                                      f"{_sensor_layout(trained)}, {names[0]} {_sensor_layout(first)}; an "
                                       "ensemble needs them alike")
-        self.angles = column_angles(int(h.num_columns), float(h.fov))
+        self.fov = float(h.fov)
+        self.angles = column_angles(int(h.num_columns), self.fov)
         self.image_size = first.image_size or 96
         self.quantile = quantile
 
     def distances(self, observations: list[Observation]) -> np.ndarray:
+        return self.read_frames([o.image for o in observations])
+
+    def read_frames(self, images: list[np.ndarray]) -> np.ndarray:
+        """(B, N) metres along the columns' rays of B uint8 RGB frames."""
         import torch
 
-        from flona.data.transforms import prepare_image
+        from flona.data.transforms import prepare_images
 
-        frames = torch.from_numpy(np.stack([prepare_image(o.image, self.image_size, square="crop")
-                                            for o in observations]))
-        bins = self.members[0].model.bins
-        probs = torch.stack([m.model.column_bins_eval(frames) for m in self.members]).mean(0)
-        depth = bins.mean_of(probs) if self.quantile is None else bins.quantile_of(probs, self.quantile)
+        frames = prepare_images(images, self.image_size, square="crop")
+        if len(self.members) == 1:
+            depth = self.members[0].model.column_depths_eval(frames, self.quantile)
+        else:
+            bins = self.members[0].model.bins
+            probs = torch.stack([m.model.column_bins_eval(frames) for m in self.members]).mean(0)
+            depth = bins.mean_of(probs) if self.quantile is None else bins.quantile_of(probs, self.quantile)
         return depth.float().cpu().numpy() / np.cos(self.angles)[None]
 
 
 class PolicyObstacles:
     """A FloDiff policy's own obstacle head (``model.heads.obstacle_columns``) as the sensor: each column's
-    distance along its ray read from the current frame's token, over the camera's ``fov`` degrees."""
+    distance along its ray read from the current frame, over the camera's ``fov`` degrees."""
 
     uses_images = True
 
@@ -156,16 +165,17 @@ class PolicyObstacles:
         if not policy.obstacle_columns:
             raise ValueError("evaluation.obstacles.sensor=policy: the checkpoint has no obstacle head (train with "
                              "model.heads.obstacle_columns=40)")
-        self.policy = policy
-        self.angles = column_angles(policy.obstacle_columns, fov)
+        self.policy, self.fov = policy, float(fov)
+        self.angles = column_angles(policy.obstacle_columns, self.fov)
 
     def distances(self, observations: list[Observation]) -> np.ndarray:
-        import torch
+        return self.read_frames([o.image for o in observations])
 
-        from flona.data.transforms import prepare_image
+    def read_frames(self, images: list[np.ndarray]) -> np.ndarray:
+        """(B, N) metres along the columns' rays of B uint8 RGB frames."""
+        from flona.data.transforms import prepare_images
 
-        size = self.policy.image_size
-        frames = torch.from_numpy(np.stack([prepare_image(o.image, size, square="crop") for o in observations]))
+        frames = prepare_images(images, self.policy.image_size, square="crop")
         return self.policy.obstacle_depths(frames.to(self.policy.device)).float().cpu().numpy()
 
 

@@ -40,6 +40,7 @@ import torch
 
 from flona.data.episodes import trajectory_yaws
 from flona.data.reader import DatasetError, FloNaDataset
+from flona.errors import CheckpointError
 from flona.data.transforms import prepare_images
 from flona.io import atomic_write_json, atomic_write_text
 from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
@@ -319,6 +320,28 @@ def evaluate_localizer(ckpt_path: str | Path | TrainedLocalizer, root: str | Pat
     return metrics
 
 
+def obstacle_sensor_of(path, fov: float, device: str, quantile: float | None = None):
+    """The obstacle sensor the checkpoint at ``path`` (``ckpt_path``) holds, reading frames as in rollouts:
+    a localizer trained on traversability depths (``NetworkObstacles``, with ``quantile``: see
+    ``evaluation.obstacles.quantile``) or a FloDiff policy's obstacle head (``PolicyObstacles`` over ``fov``
+    degrees); None for a localizer of the floor plan."""
+    from flona.checkpoints import kind_of, read_checkpoint
+    from flona.evaluation.route_memory import NetworkObstacles, PolicyObstacles
+
+    if kind_of(read_checkpoint(path, ("localizer", "flodiff"), "ckpt_path")) == "flodiff":
+        from flona.policies import FloDiffPolicy
+
+        policy = FloDiffPolicy.load_from_checkpoint(path, map_location=device).eval()
+        try:
+            return PolicyObstacles(policy, fov)
+        except ValueError as exc:
+            raise CheckpointError(f"ckpt_path={path}: {exc}") from None
+    loc = load_localizer(path, device, key="ckpt_path")
+    if loc.depth_map != "traversability":
+        return None
+    return NetworkObstacles(loc, device, key="ckpt_path", quantile=quantile)
+
+
 def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
     """``evaluate_localizer`` from a composed config: ``cfg.ckpt_path``, the dataset and table settings of
     ``cfg.data`` (root, image_size, fov, table_cache_dir, table_*), ``cfg.seed``, and the optional
@@ -330,14 +353,16 @@ def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
     opts = to_dataclass(LocalizationEvalConfig, cfg.get("localization"), "localization")
     data = OmegaConf.to_container(cfg.data, resolve=True)
     device = opts.device or (cfg.get("evaluation") or {}).get("device", "cpu")
-    loc = load_localizer(cfg.get("ckpt_path"), device, key="ckpt_path")
-    if loc.depth_map == "traversability":  # an obstacle sensor: no floor-plan matching; scored as a sensor
+    path = cfg.get("ckpt_path")
+    sensor = obstacle_sensor_of(path, float(data["fov"]), device,
+                                ((cfg.get("evaluation") or {}).get("obstacles") or {}).get("quantile"))
+    if sensor is not None:  # no floor-plan matching: scored as an obstacle sensor
         from flona.localization.obstacle_evaluation import evaluate_obstacle_sensor
 
-        quantile = ((cfg.get("evaluation") or {}).get("obstacles") or {}).get("quantile")
-        return evaluate_obstacle_sensor(loc, data["root"], run_dir, split=opts.split, quantile=quantile,
+        return evaluate_obstacle_sensor(sensor, data["root"], run_dir, split=opts.split,
                                         frames_per_scene=opts.frames_per_scene, batch_size=opts.batch_size,
-                                        seed=int(cfg.get("seed", 0)), checkpoint=str(cfg.get("ckpt_path")))
+                                        seed=int(cfg.get("seed", 0)), checkpoint=str(path))
+    loc = load_localizer(path, device, key="ckpt_path")
     return evaluate_localizer(loc, data["root"], run_dir, split=opts.split, checkpoint=str(cfg.get("ckpt_path")),
                               frames_per_scene=opts.frames_per_scene, sequence_length=opts.sequence_length,
                               num_sequences=opts.num_sequences, sequence_stride=opts.sequence_stride,

@@ -1,5 +1,7 @@
-"""Offline evaluation of an obstacle sensor (a column-depth network trained on traversability depths,
-``+experiment=obstacle_depth``) on the frames of a dataset's scenes, by the rule the route memory applies.
+"""Offline evaluation of an obstacle sensor that reads the camera frame (a column-depth network trained on
+traversability depths, ``+experiment=obstacle_depth``, or a FloDiff policy's obstacle head,
+``model.heads.obstacle_columns``) on the frames of a dataset's scenes, by the rule the route memory applies;
+the sensor reads the frames as it does in rollouts (``read_frames`` of ``NetworkObstacles`` / ``PolicyObstacles``).
 
 A column gives a **sighting** when its distance along the ray is below ``seen_range`` and more than
 ``plan_margin`` short of the floor plan's own wall along that ray (``flona.data.inputs``). The truth is the
@@ -16,7 +18,8 @@ column, over ``frames_per_scene`` seeded frames per scene:
   perfect depth camera read 0.15 m too near the route follower loses 21 points; readings 0.3 m too far cost
   nothing, docs/evaluation.md);
 - the signed placement error (network minus truth, metres along the ray) of true sightings also reported:
-  median and quartiles; the mean planar depth error (all columns, and columns with something within range);
+  median and quartiles; the mean depth error along the rays, both capped at ``seen_range`` + ``plan_margin``
+  (further, a reading changes no sighting), over all columns and over columns with something within range;
 - **recall by kind** of what each true sighting's ray meets first (chair, table, box, ...: the furniture
   part's name without its number; generated scenes only, which name their parts in ``scene.json``): whether
   some kind (a table's top, seen almost edge-on from the camera's height) is missed more than the others.
@@ -33,8 +36,7 @@ import numpy as np
 from flona.data.inputs import InputConfig, sighting_mask
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.io import atomic_write_json, atomic_write_text
-from flona.localization.checkpoint import TrainedLocalizer
-from flona.localization.evaluation import predict_depths, sample_frames
+from flona.localization.evaluation import sample_frames
 from flona.planning.raycast import RayCaster, column_angles
 from flona.scenes import Scene
 
@@ -105,8 +107,8 @@ def _markdown(metrics: dict) -> str:
             ("false sightings, all columns without a true one", f(s["false_on_all"])),
             (f"read over {TOO_NEAR:g} m too near, columns with anything within range", f(s["read_too_near"])),
             ("placement error of true sightings, median [quartiles]", q_text),
-            ("mean depth error, all columns / within range", f"{metrics['depth_l1_m']:.3f} / "
-                                                               f"{metrics['depth_l1_in_range_m']:.3f} m")]
+            (f"mean depth error along the rays (capped at {metrics['seen_range'] + metrics['plan_margin']:g} m), "
+             "all columns / within range", f"{metrics['depth_l1_m']:.3f} / {metrics['depth_l1_in_range_m']:.3f} m")]
     rows += [(f"recall, {kind} ({v['sightings']} sightings)", f(v["recall"]))
              for kind, v in (s.get("recall_by_kind") or {}).items()]
     lines = [f"## Obstacle sensor: {metrics['root']} ({metrics['split']} scenes)", "", "| score | % |", "|---|---|",
@@ -119,54 +121,57 @@ def _markdown(metrics: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def evaluate_obstacle_sensor(loc: TrainedLocalizer, root: str | Path, out_dir: str | Path, split: str = "test",
+def evaluate_obstacle_sensor(sensor, root: str | Path, out_dir: str | Path, split: str = "test",
                              frames_per_scene: int = 64, seen_range: float | None = None,
-                             plan_margin: float | None = None, quantile: float | None = None,
-                             batch_size: int = 32, seed: int = 0, checkpoint: str = "(in memory)") -> dict:
-    """Score the obstacle sensor ``loc`` on ``split`` scenes of the dataset at ``root`` (module doc); the
-    sighting rule's ``seen_range`` and ``plan_margin`` (metres) default to ``model.inputs``' defaults;
-    ``quantile``: the sensor's readout (``evaluation.obstacles.quantile``; None: the bins' expectation)."""
-    if loc.depth_map != "traversability":
-        raise ValueError(f"{checkpoint}: a localizer trained on {loc.depth_map} depths is no obstacle sensor")
+                             plan_margin: float | None = None, batch_size: int = 32, seed: int = 0,
+                             checkpoint: str = "(in memory)") -> dict:
+    """Score ``sensor`` (``read_frames``: B uint8 frames -> (B, N) metres along its columns' ``angles``, over
+    ``fov`` degrees) on ``split`` scenes of the dataset at ``root`` (module doc); the sighting rule's
+    ``seen_range`` and ``plan_margin`` (metres) default to ``model.inputs``' defaults."""
     if int(frames_per_scene) < 1 or int(batch_size) < 1:
         raise ValueError(f"frames_per_scene and batch_size must be >= 1, got {frames_per_scene}, {batch_size}")
     defaults = InputConfig()
     seen_range = float(defaults.seen_range if seen_range is None else seen_range)
     plan_margin = float(defaults.plan_margin if plan_margin is None else plan_margin)
+    cap = seen_range + plan_margin
     reader = FloNaDataset(root)
     entries = reader.scenes(split)
     if not entries:
         raise DatasetError(f"no {split} scenes in {root}")
-    h = loc.model.hparams
-    size = loc.image_size or 96
+    angles = np.asarray(sensor.angles, float)
+    reach = cap / np.cos(np.abs(angles).max()) + 0.1
     rng = np.random.default_rng(int(seed))
     preds, truths, walls, l1, kinds = [], [], [], [], []
     for entry in entries:
         name = entry.name
         meta = reader.scene_meta(name) or {}
-        fov = float(meta.get("camera", {}).get("fov", h.fov))
-        angles = column_angles(int(h.num_columns), fov)
-        reach = float(h.d_max) / np.cos(np.radians(fov) / 2) + 0.1
+        fov = meta.get("camera", {}).get("fov")
+        if fov is not None and abs(float(fov) - sensor.fov) > 1e-6:
+            raise ValueError(f"{checkpoint}: the sensor reads a {sensor.fov:g} deg view, the camera of {split} scene "
+                             f"{name} has {float(fov):g} deg; score it on a world of its own camera")
         frame = reader.map_frame(name)
         obstacles = RayCaster(reader.trav_map(name), frame, reach)
         plan = RayCaster(reader.floor_plan(name), frame, reach)
         chosen, _, gt = sample_frames(reader, name, int(frames_per_scene), rng)
         rays = gt[:, 2:3] + angles[None]
-        planar = predict_depths(loc, [reader.frame(name, k, i) for k, i in chosen], size, int(batch_size), quantile)
+        images = [reader.frame(name, k, i) for k, i in chosen]
+        pred = np.concatenate([sensor.read_frames(images[b:b + int(batch_size)])
+                               for b in range(0, len(images), int(batch_size))]).astype(np.float64)
         truth = obstacles.cast(gt[:, :2], rays)
         if "scene" in meta and kinds is not None:
             hits = gt[:, None, :2] + np.minimum(truth, reach)[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
             kinds.append(furniture_kinds(Scene.from_dict(meta["scene"]), hits.reshape(-1, 2)).reshape(truth.shape))
         else:
             kinds = None  # official data: no parts to name
-        preds.append(planar / np.cos(angles)[None])
+        preds.append(pred)
         truths.append(truth)
         walls.append(plan.cast(gt[:, :2], rays))
-        l1.append(np.abs(planar - np.clip(truth * np.cos(angles)[None], h.d_min, h.d_max)))
+        l1.append(np.abs(np.minimum(pred, cap) - np.minimum(truth, cap)))
     pred, truth, wall, l1 = (np.concatenate(v) for v in (preds, truths, walls, l1))
     metrics = {"checkpoint": str(checkpoint), "root": str(root), "split": split,
                "scenes": [e.name for e in entries], "frames": int(len(pred)), "frames_per_scene": int(frames_per_scene),
-               "seed": int(seed), "seen_range": seen_range, "plan_margin": plan_margin, "quantile": quantile,
+               "seed": int(seed), "seen_range": seen_range, "plan_margin": plan_margin,
+               "quantile": getattr(sensor, "quantile", None),
                "depth_l1_m": float(l1.mean()), "depth_l1_in_range_m": float(l1[truth < seen_range].mean()),
                "scores": sensor_scores(pred, truth, wall, seen_range, plan_margin,
                                        None if kinds is None else np.concatenate(kinds))}
