@@ -46,6 +46,8 @@ evaluation:
     #                       (the traversability maps' world.maps.obstacle_band)
     radius: null          # metres: route cells this close to a sighting cost more; null: model.inputs.seen_radius
     #                       (a policy's from its checkpoint: the rule it trained with when data seen_every > 0)
+    plan_margin: null     # metres: a column's reading is a sighting only this much nearer than the floor plan's
+    #                       wall along it (null: model.inputs.plan_margin, 0.3; larger: fewer false sightings on walls)
     frames_between: 0     # the sensor also reads this many frames of the waypoints passed since the last plan
     min_views: 1          # a route cell costs more once the sightings of this many frames covered it ...
     pass_weight: 0.0      #   less this many times the frames whose rays passed through it (the free space before

@@ -417,6 +417,25 @@ def test_a_false_sighting_that_later_views_see_through_is_cleared_with_pass_weig
         RouteMemory(inputs, sensor=oracle, pass_weight=-1.0)
 
 
+def test_a_sighting_must_lie_plan_margin_short_of_the_floor_plans_wall(two_rooms):
+    """A reading 0.45 m short of the plan's wall is a sighting at the default margin (0.3 m), not at 0.6 m
+    (evaluation.obstacles.plan_margin); one 0.7 m short is one at both."""
+    from flona.planning.raycast import RayCaster
+
+    plan, frame = two_rooms
+    inputs = PolicyInputs(RELATIVE, image_size=32)
+    pose, angles = np.array([[-2.8, -1.0, 0.0]]), np.radians([10.0, 0.0, -10.0])
+    wall = RayCaster(plan, frame, 10.0).cast(pose[:, :2], pose[:, 2:3] + angles[None])[0]
+    assert (wall < RELATIVE.seen_range).all(), "the inner wall should be in range"
+    for short, margin, kept in ((0.45, None, 3), (0.45, 0.6, 0), (0.7, 0.6, 3), (0.7, 0.3, 3)):
+        seen = inputs.sightings("A_0", plan, frame, pose, angles, (wall - short)[None], plan_margin=margin)
+        assert len(seen) == kept, (short, margin)
+    with pytest.raises(ValueError, match="plan_margin"):
+        from flona.evaluation.route_memory import RouteMemory
+
+        RouteMemory(inputs, plan_margin=-0.1)
+
+
 def test_perfect_sightings_from_past_poses_and_the_seen_route_map(two_rooms):
     """Training's sightings (rays on the traversability map from past poses): the box is seen, the plan's own
     walls left out; planned on what was seen alone (route_map=seen) the walls count too."""

@@ -93,7 +93,8 @@ def _policy(cfg: DictConfig):
 def _sighting_options(obstacles: DictConfig) -> dict:
     """The route memory's sighting settings of ``evaluation.obstacles``."""
     return {"sighting_radius": obstacles.radius, "frames_between": int(obstacles.frames_between),
-            "min_views": int(obstacles.min_views), "pass_weight": float(obstacles.pass_weight)}
+            "min_views": int(obstacles.min_views), "pass_weight": float(obstacles.pass_weight),
+            "plan_margin": None if obstacles.plan_margin is None else float(obstacles.plan_margin)}
 
 
 def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:

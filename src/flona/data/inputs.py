@@ -125,21 +125,26 @@ class PolicyInputs:
             self._routes[scene] = RouteGrid(walls, frame, c.route_radius, c.route_cell, c.route_clearance)
         return self._routes[scene]
 
-    def _caster(self, scene: str, what: str, occupancy: np.ndarray, frame: MapFrame) -> RayCaster:
-        if (scene, what) not in self._casters:
-            self._casters[(scene, what)] = RayCaster(occupancy, frame, self.cfg.seen_range + self.cfg.plan_margin)
-        return self._casters[(scene, what)]
+    def _caster(self, scene: str, what: str, occupancy: np.ndarray, frame: MapFrame,
+                margin: float | None = None) -> RayCaster:
+        """Rays out to ``seen_range`` + ``margin`` (None: ``plan_margin``) metres."""
+        reach = self.cfg.seen_range + (self.cfg.plan_margin if margin is None else margin)
+        if (scene, what, reach) not in self._casters:
+            self._casters[(scene, what, reach)] = RayCaster(occupancy, frame, reach)
+        return self._casters[(scene, what, reach)]
 
     def sightings(self, scene: str, plan: np.ndarray, frame: MapFrame, poses: np.ndarray, angles: np.ndarray,
-                  distances: np.ndarray) -> np.ndarray:
+                  distances: np.ndarray, plan_margin: float | None = None) -> np.ndarray:
         """(K, 2) world metres of the sightings (see the module doc) of (P, N) ``distances`` (metres along the
-        rays of (N,) column ``angles`` from the heading) seen from (P, 3) ``poses`` [x, y, yaw]."""
+        rays of (N,) column ``angles`` from the heading) seen from (P, 3) ``poses`` [x, y, yaw]; ``plan_margin``
+        (metres; None: the config's) how much nearer than the floor plan's wall a sighting must be."""
         c = self.cfg
+        margin = c.plan_margin if plan_margin is None else float(plan_margin)
         poses, d = np.asarray(poses, np.float64).reshape(-1, 3), np.asarray(distances, np.float64)
         rays = poses[:, 2:3] + np.asarray(angles, np.float64)[None]
-        walls = self._caster(scene, "floor_plan", plan, frame).cast(poses[:, :2], rays) \
+        walls = self._caster(scene, "floor_plan", plan, frame, margin).cast(poses[:, :2], rays) \
             if c.route_map == "floor_plan" else None
-        keep = sighting_mask(d, walls, c.seen_range, c.plan_margin)
+        keep = sighting_mask(d, walls, c.seen_range, margin)
         points = poses[:, None, :2] + d[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
         return points[keep]
 

@@ -213,17 +213,19 @@ class RouteMemory:
 
     def __init__(self, inputs: PolicyInputs, radius: float = 0.0, weight: float = 50.0,
                  sensor: ObstacleSensor | None = None, sighting_radius: float | None = None, frames_between: int = 0,
-                 min_views: int = 1, pass_weight: float = 0.0):
+                 min_views: int = 1, pass_weight: float = 0.0, plan_margin: float | None = None):
         if radius < 0 or weight < 0 or (sighting_radius is not None and sighting_radius < 0):
             raise ValueError("evaluation.bump_radius, evaluation.bump_weight and evaluation.obstacles.radius must be "
                              f">= 0, got {radius}, {weight}, {sighting_radius}")
-        if frames_between < 0 or min_views < 1 or not pass_weight >= 0:
-            raise ValueError("evaluation.obstacles.frames_between and pass_weight must be >= 0 and "
-                             f"evaluation.obstacles.min_views >= 1, got {frames_between}, {pass_weight}, {min_views}")
+        if frames_between < 0 or min_views < 1 or not pass_weight >= 0 or not (plan_margin is None or plan_margin >= 0):
+            raise ValueError("evaluation.obstacles.frames_between, pass_weight and plan_margin must be >= 0 and "
+                             f"evaluation.obstacles.min_views >= 1, got {frames_between}, {pass_weight}, {plan_margin}, "
+                             f"{min_views}")
         self.inputs, self.radius, self.weight, self.sensor = inputs, float(radius), float(weight), sensor
         self.sighting_radius = sighting_radius  # None: the inputs' seen_radius (what a policy trained with)
         self.frames_between = int(frames_between) if sensor is not None else 0
         self.min_views, self.pass_weight = int(min_views), float(pass_weight)
+        self.plan_margin = plan_margin  # None: the inputs' plan_margin (what a policy trained with)
         self._bumps: dict[int, list[np.ndarray]] = {}
         self._marks: dict[int, np.ndarray] = {}  # episode -> (n,) bumps' penalty per route-grid cell
         self._views: dict[int, np.ndarray] = {}  # episode -> (n,) frames whose sightings covered each cell
@@ -263,7 +265,7 @@ class RouteMemory:
                     self._readings[obs.key] = distances  # the last view is the observation's own frame
                     points = self.inputs.sightings(obs.scene, obs.floor_plan, obs.map_frame,
                                                    np.array([[*view.position, view.yaw]]), self.sensor.angles,
-                                                   distances[None])
+                                                   distances[None], self.plan_margin)
                     counts += self.inputs.sighting_penalty(obs.scene, obs.floor_plan, obs.map_frame, points,
                                                            self.sighting_radius) > 0
                     if self.pass_weight > 0:

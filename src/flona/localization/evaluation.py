@@ -354,12 +354,13 @@ def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:
     data = OmegaConf.to_container(cfg.data, resolve=True)
     device = opts.device or (cfg.get("evaluation") or {}).get("device", "cpu")
     path = cfg.get("ckpt_path")
-    sensor = obstacle_sensor_of(path, float(data["fov"]), device,
-                                ((cfg.get("evaluation") or {}).get("obstacles") or {}).get("quantile"))
+    obstacles = (cfg.get("evaluation") or {}).get("obstacles") or {}
+    sensor = obstacle_sensor_of(path, float(data["fov"]), device, obstacles.get("quantile"))
     if sensor is not None:  # no floor-plan matching: scored as an obstacle sensor
         from flona.localization.obstacle_evaluation import evaluate_obstacle_sensor
 
         return evaluate_obstacle_sensor(sensor, data["root"], run_dir, split=opts.split,
+                                        plan_margin=obstacles.get("plan_margin"),
                                         frames_per_scene=opts.frames_per_scene, batch_size=opts.batch_size,
                                         seed=int(cfg.get("seed", 0)), checkpoint=str(path))
     loc = load_localizer(path, device, key="ckpt_path")
