@@ -40,8 +40,8 @@ import torch
 
 from flona.data.episodes import trajectory_yaws
 from flona.data.reader import DatasetError, FloNaDataset
-from flona.errors import CheckpointError
 from flona.data.transforms import prepare_images
+from flona.errors import CheckpointError
 from flona.io import atomic_write_json, atomic_write_text
 from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
 from flona.localization.depth import floorplan_depths
