@@ -274,7 +274,7 @@ def test_a_policys_obstacle_head_as_the_sensor(micro_world, tmp_path):
     scores = evaluate(eval_cfg(tmp_path / "offline", micro_world, *offline, f"ckpt_path={path}"))
     assert scores["frames"] == 3 * len(FloNaDataset(micro_world).scenes("test"))
     assert scores["scores"]["columns"] == 6 * scores["frames"] and 0 < scores["depth_l1_m"] < 3.3
-    with pytest.raises(ValueError, match="ckpt_path.*no obstacle head"):
+    with pytest.raises(ValueError, match="ckpt_path.*holds a FloDiff policy.*obstacle head"):
         evaluate(eval_cfg(tmp_path / "offline_bare", micro_world, *offline, f"ckpt_path={plain}"))
     with pytest.raises(ValueError, match="ckpt_path"):
         evaluate(eval_cfg(tmp_path / "none", micro_world, "+experiment=route_gt", *args[:-1]))

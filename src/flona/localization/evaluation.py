@@ -31,6 +31,7 @@ localizer on the 0.85 m test scenes).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -328,14 +329,16 @@ def obstacle_sensor_of(path, fov: float, device: str, quantile: float | None = N
     from flona.checkpoints import kind_of, read_checkpoint
     from flona.evaluation.route_memory import NetworkObstacles, PolicyObstacles
 
-    if kind_of(read_checkpoint(path, ("localizer", "flodiff"), "ckpt_path")) == "flodiff":
+    ckpt = read_checkpoint(path, ("localizer", "flodiff"), "ckpt_path")
+    if kind_of(ckpt) == "flodiff":
+        heads = ckpt["hyper_parameters"].get("heads") or {}
+        if not (heads.get("obstacle_columns") if isinstance(heads, Mapping) else getattr(heads, "obstacle_columns", 0)):
+            raise CheckpointError(f"ckpt_path: {path} holds a FloDiff policy, expected an F3Loc-style localizer (or, "
+                                  "to score it as an obstacle sensor, a FloDiff policy with an obstacle head: "
+                                  "python -m flona.train +experiment=loc_gt model.heads.obstacle_columns=40)")
         from flona.policies import FloDiffPolicy
 
-        policy = FloDiffPolicy.load_from_checkpoint(path, map_location=device).eval()
-        try:
-            return PolicyObstacles(policy, fov)
-        except ValueError as exc:
-            raise CheckpointError(f"ckpt_path={path}: {exc}") from None
+        return PolicyObstacles(FloDiffPolicy.load_from_checkpoint(path, map_location=device).eval(), fov)
     loc = load_localizer(path, device, key="ckpt_path")
     if loc.depth_map != "traversability":
         return None
