@@ -65,4 +65,9 @@ def load_localizer(path: str | Path | None, device: str | torch.device = "cpu",
     data = ckpt.get("datamodule_hyper_parameters") or {}
     size = data.get("image_size")
     return TrainedLocalizer(model, None if size is None else int(size), TableSpec.from_data_hparams(data),
-                            str(data.get("depth_map", "floor_plan")))
+                            depth_map_of(ckpt))
+
+
+def depth_map_of(ckpt: dict) -> str:
+    """What a localizer checkpoint's depth labels were cast on (``data.depth_map``): floor_plan | traversability."""
+    return str((ckpt.get("datamodule_hyper_parameters") or {}).get("depth_map", "floor_plan"))

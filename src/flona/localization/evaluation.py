@@ -44,7 +44,7 @@ from flona.data.reader import DatasetError, FloNaDataset
 from flona.data.transforms import prepare_images
 from flona.errors import CheckpointError
 from flona.io import atomic_write_json, atomic_write_text
-from flona.localization.checkpoint import TableSpec, TrainedLocalizer, load_localizer
+from flona.localization.checkpoint import TableSpec, TrainedLocalizer, depth_map_of, load_localizer
 from flona.localization.depth import floorplan_depths
 from flona.localization.filter import calibrated_temperature, relative_motion
 from flona.localization.metrics import pose_errors, recall, recall_curve, sequential_success
@@ -339,10 +339,9 @@ def obstacle_sensor_of(path, fov: float, device: str, quantile: float | None = N
         from flona.policies import FloDiffPolicy
 
         return PolicyObstacles(FloDiffPolicy.load_from_checkpoint(path, map_location=device).eval(), fov)
-    loc = load_localizer(path, device, key="ckpt_path")
-    if loc.depth_map != "traversability":
+    if depth_map_of(ckpt) != "traversability":
         return None
-    return NetworkObstacles(loc, device, key="ckpt_path", quantile=quantile)
+    return NetworkObstacles(path, device, key="ckpt_path", quantile=quantile)
 
 
 def evaluate_localizer_from_config(cfg: Any, run_dir: str | Path) -> dict:

@@ -37,7 +37,7 @@ from flona.data.inputs import InputConfig, sighting_mask
 from flona.data.reader import DatasetError, FloNaDataset
 from flona.io import atomic_write_json, atomic_write_text
 from flona.localization.evaluation import sample_frames
-from flona.planning.raycast import RayCaster, column_angles
+from flona.planning.raycast import RayCaster
 from flona.scenes import Scene
 
 RANGE_BANDS = (1.0, 2.0, 3.0)  # metres: recall of true sightings nearer than each
