@@ -104,3 +104,20 @@ def test_compare_command(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         report_main(["compare", str(a), str(tmp_path / "nowhere")])
     assert stop.value.code == 2 and "not a directory" in capsys.readouterr().err
+
+
+def test_ablation_table_pairs_each_variant_with_the_full_recipe(tmp_path, capsys):
+    full, variant = _pair_runs(tmp_path)  # the full recipe wins 10 pairs, the variant 2; the full bumps twice
+    (variant / ".hydra").mkdir()
+    (variant / ".hydra" / "overrides.yaml").write_text("- evaluation.bump_radius=0\n- hydra.run.dir=x\n")
+    assert report_main(["ablation", str(full), str(variant), "--tau-c", "inf", "0",
+                        "--out", str(tmp_path / "ablation.md")]) == 0
+    out = capsys.readouterr().out
+    assert "16 episodes paired" in out
+    assert "| full recipe | 81.2 |  |  | 0.0 |  |  |  |" in out
+    # at tau_c 0 the full recipe (2 bumps each) succeeds nowhere: the variant wins all 5 of its successes
+    assert "| evaluation.bump_radius=0 | 31.2 | 10 / 2 | 0.039 | 31.2 | 0 / 5 | 0.062 | -2.00 [-2.00, -2.00] |" in out
+    assert "evaluation.bump_radius=0" in (tmp_path / "ablation.md").read_text()
+    with pytest.raises(SystemExit) as stop:
+        report_main(["ablation", str(full)])
+    assert stop.value.code == 2

@@ -1,5 +1,6 @@
 """``python -m flona.report DIR [DIR ...]``: gather evaluation runs (or a whole multirun) into one table;
-``python -m flona.report compare RUN_A RUN_B``: compare two runs of the same episodes pair by pair.
+``python -m flona.report compare RUN_A RUN_B``: compare two runs of the same episodes pair by pair;
+``python -m flona.report ablation FULL VARIANT [...]``: each variant paired against the full recipe, one row each.
 
 Every ``metrics.json`` under the given folders becomes a row: the method, the overrides that set its run
 apart (from Hydra's ``.hydra/overrides.yaml``, e.g. ``pose.noise_std=0.3`` of a pose-noise sweep), the
@@ -119,6 +120,41 @@ def compare_main(argv: list[str]) -> int:
     return 0
 
 
+def _setting_difference(run: Path, full: Path) -> str:
+    """What sets ``run`` apart from ``full``: its Hydra overrides that ``full`` lacks, and ``without`` those of
+    ``full`` it lacks (the checkpoint included: a lever of training shows as another ``ckpt_path``)."""
+    def items(d: Path) -> list[str]:
+        path = d / ".hydra" / "overrides.yaml"
+        found = (yaml.safe_load(path.read_text()) or []) if path.is_file() else []
+        return [o for o in found if not o.startswith(("hydra.", "evaluation.progress"))]
+
+    mine, theirs = items(run), items(full)
+    text = " ".join([o for o in mine if o not in theirs] + [f"without {o}" for o in theirs if o not in mine])
+    return text or run.name
+
+
+def ablation_main(argv: list[str]) -> int:
+    from flona.evaluation.comparison import ablation_table
+
+    parser = argparse.ArgumentParser(prog="python -m flona.report ablation",
+                                     description="variants of a recipe, each paired against the full recipe")
+    parser.add_argument("full", type=Path, help="evaluation run dir of the full recipe")
+    parser.add_argument("variants", nargs="+", type=Path, help="evaluation run dirs of the variants (same episodes)")
+    parser.add_argument("--tau-d", default="0.3")
+    parser.add_argument("--tau-c", nargs="+", default=["50", "0"], help="collision budgets, one column group each")
+    parser.add_argument("--out", type=Path, default=None, help="also write the Markdown here")
+    args = parser.parse_args(argv)
+    missing = [d for d in (args.full, *args.variants) if not d.is_dir()]
+    if missing:
+        raise ConfigError(f"not a directory: {', '.join(map(str, missing))} (give evaluation run dirs)")
+    text = ablation_table(args.full, [(_setting_difference(v, args.full), v) for v in args.variants],
+                          args.tau_d, tuple(args.tau_c))
+    if args.out:
+        atomic_write_text(args.out, text)
+    print(text)
+    return 0
+
+
 def _records(run_dir: Path) -> list[dict]:
     from flona.evaluation.results import completed_episodes
 
@@ -138,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["compare"]:
         return compare_main(argv[1:])
+    if argv[:1] == ["ablation"]:
+        return ablation_main(argv[1:])
     parser = argparse.ArgumentParser(prog="python -m flona.report", description=__doc__.splitlines()[0])
     parser.add_argument("dirs", nargs="+", type=Path, help="evaluation run dirs or multirun dirs")
     parser.add_argument("--tau-d", default="0.3")

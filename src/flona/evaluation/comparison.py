@@ -19,7 +19,7 @@ from scipy.stats import binomtest
 from flona.errors import ConfigError
 from flona.evaluation.metrics import (Estimate, MetricsConfig, cluster_bootstrap, episode_outcomes,
                                       percentile_interval)
-from flona.evaluation.results import METRICS, SUBSETS, grid_key, load_results, spl_lengths
+from flona.evaluation.results import METRICS, SUBSETS, completed_episodes, grid_key, load_results, spl_lengths
 
 SIGNIFICANCE = 0.05  # a paired ordering holds (or does not) below this p
 
@@ -223,3 +223,25 @@ def compare_localizations(run_a: str | Path, run_b: str | Path) -> str:
             lines.append(f"| {name.removesuffix('_error_m')} | {limit:g} m | {cells[0]} | {cells[1]} | {wins_a} | "
                          f"{wins_b} | {mcnemar_exact(wins_a, wins_b):.2g} |")
     return "\n".join(lines) + "\n"
+
+
+def ablation_table(full: str | Path, variants: list[tuple[str, str | Path]], tau_d: str = "0.3",
+                   tau_cs: tuple[str, ...] = ("50", "0")) -> str:
+    """Markdown: each variant (a name, e.g. the lever it turns off, and its run dir) against the ``full`` recipe
+    on the same episodes: per tau_c of ``tau_cs`` its SR, the pairs won by the full recipe / by the variant and
+    McNemar's p; the paired collision difference per episode (variant - full) at the first tau_c. A lever earns
+    its place where the full recipe wins significantly more pairs than the variant without it."""
+    if not variants:
+        raise ConfigError("an ablation needs at least one variant run beside the full recipe's")
+    compared = [(name, [cell(compare_runs(full, run), tau_d, c) for c in tau_cs]) for name, run in variants]
+    head = ["variant", *(h for c in tau_cs for h in (f"SR % (tau_c {c})", "pairs full / variant", "McNemar p")),
+            f"collisions / episode, variant - full [95 %] (tau_c {tau_cs[0]})"]
+    rows = [["full recipe", *(x for p in compared[0][1] for x in (f"{p.sr_a:.1f}", "", "")), ""]]
+    for name, at in compared:
+        d = at[0].collisions
+        rows.append([name, *(x for p in at for x in (f"{p.sr_b:.1f}", f"{p.wins_a} / {p.wins_b}", f"{p.p_value:.2g}")),
+                     Estimate(-d.value, -d.high, -d.low).format(2, signed=True)])
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *("| " + " | ".join(r) + " |" for r in rows)]
+    episodes = len(completed_episodes(full))
+    return (f"Each variant against the full recipe ({full}), {episodes} episodes paired, tau_d = {tau_d} m\n\n"
+            + "\n".join(lines) + "\n")
