@@ -18,7 +18,8 @@ install: $(STAMP)
 
 # The main job: build the default world (if data/small holds none), train Loc-FloDiff(GT), roll it out
 # next to Loc-A*(GT) and the route follower (its route prior alone) on every test episode, each with and
-# without bump memory, print the tables side by side and the policy against the follower pair by pair.
+# without bump memory, print the tables side by side, the policy against the follower pair by pair and the
+# ablation of bump memory and of the network (each against the full agent).
 RUN := outputs/quickstart/$(shell date +%Y-%m-%d_%H-%M-%S)
 EVAL := $(PY) -m flona.evaluate
 run: install
@@ -35,6 +36,8 @@ run: install
 	$(PY) -m flona.report compare $(RUN)/eval_loc_gt $(RUN)/eval_route_gt --out $(RUN)/loc_gt_vs_route.md
 	$(PY) -m flona.report compare $(RUN)/eval_loc_gt_nobump $(RUN)/eval_route_gt_nobump \
 		--out $(RUN)/loc_gt_vs_route_nobump.md
+	$(PY) -m flona.report ablation $(RUN)/eval_loc_gt "without bump memory=$(RUN)/eval_loc_gt_nobump" \
+		"without the network (the route follower)=$(RUN)/eval_route_gt" --out $(RUN)/ablation.md
 
 # Every table of the paper: make study (study=quick, 144 minutes here), make study STUDY=smoke
 STUDY ?= quick

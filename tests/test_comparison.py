@@ -118,6 +118,8 @@ def test_ablation_table_pairs_each_variant_with_the_full_recipe(tmp_path, capsys
     # at tau_c 0 the full recipe (2 bumps each) succeeds nowhere: the variant wins all 5 of its successes
     assert "| evaluation.bump_radius=0 | 31.2 | 10 / 2 | 0.039 | 31.2 | 0 / 5 | 0.062 | -2.00 [-2.00, -2.00] |" in out
     assert "evaluation.bump_radius=0" in (tmp_path / "ablation.md").read_text()
+    assert report_main(["ablation", str(full), f"no bump memory={variant}"]) == 0
+    assert "| no bump memory | 31.2 | 10 / 2 |" in capsys.readouterr().out
     with pytest.raises(SystemExit) as stop:
         report_main(["ablation", str(full)])
     assert stop.value.code == 2

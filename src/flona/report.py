@@ -139,15 +139,20 @@ def ablation_main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m flona.report ablation",
                                      description="variants of a recipe, each paired against the full recipe")
     parser.add_argument("full", type=Path, help="evaluation run dir of the full recipe")
-    parser.add_argument("variants", nargs="+", type=Path, help="evaluation run dirs of the variants (same episodes)")
+    parser.add_argument("variants", nargs="+", help="evaluation run dirs of the variants (same episodes), each "
+                        "RUN or LABEL=RUN (unlabelled rows are named by the overrides that set them apart)")
     parser.add_argument("--tau-d", default="0.3")
     parser.add_argument("--tau-c", nargs="+", default=["50", "0"], help="collision budgets, one column group each")
     parser.add_argument("--out", type=Path, default=None, help="also write the Markdown here")
     args = parser.parse_args(argv)
-    missing = [d for d in (args.full, *args.variants) if not d.is_dir()]
+    variants = []
+    for item in args.variants:
+        label, _, run = item.partition("=") if "=" in item and not Path(item).is_dir() else ("", "", item)
+        variants.append((label, Path(run)))
+    missing = [d for d in (args.full, *(run for _, run in variants)) if not d.is_dir()]
     if missing:
         raise ConfigError(f"not a directory: {', '.join(map(str, missing))} (give evaluation run dirs)")
-    text = ablation_table(args.full, [(_setting_difference(v, args.full), v) for v in args.variants],
+    text = ablation_table(args.full, [(label or _setting_difference(run, args.full), run) for label, run in variants],
                           args.tau_d, tuple(args.tau_c))
     if args.out:
         atomic_write_text(args.out, text)
