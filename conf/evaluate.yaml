@@ -29,6 +29,8 @@ evaluation:
   bump_radius: 0.3        # > 0: the route cue avoids, within this many metres, where the robot bumped (0: off,
   #                         the paper's agent); route-cue agents only (FloDiff with the route cue, agent=route)
   bump_weight: 50.0       #   at 1 + this many times the cost per metre (still through where there is no other way)
+  bump_accumulate: false  #   true: each bump adds bump_weight on top of what its cells cost already (earlier bumps,
+  #                         sightings), so that bumping again and again into one place turns the route round it
   look_first_view: null    # degrees (the camera's fov): a plan leading out of the view first turns the robot to
   #                         look (a few mm of motion), so that the next frame sees the way (route-cue agents; null: off)
   obstacles:              # sightings: the route cue avoids what the camera saw (route-cue agents only)

@@ -322,6 +322,28 @@ def test_bump_memory_sends_the_route_around_where_the_robot_bumped(two_rooms):
         RouteAgent(InputConfig(condition="absolute"))
 
 
+@pytest.mark.parametrize("accumulate, expected", [(False, [50.0]), (True, [50.0, 100.0])])
+def test_repeated_bumps_add_up_with_accumulate_bumps(two_rooms, monkeypatch, accumulate, expected):
+    """The same bump twice: the cells near it cost the bump weight once (the default: the second changes nothing,
+    so the grid is not rebuilt) or once per bump."""
+    from flona.evaluation.route_memory import RouteMemory
+    from flona.planning.route import RouteGrid
+
+    plan, frame = two_rooms
+    penalties = []
+    with_penalty = RouteGrid.with_penalty
+    monkeypatch.setattr(RouteGrid, "with_penalty", lambda grid, extra: penalties.append(extra.max())
+                        or with_penalty(grid, extra))
+    memory = RouteMemory(PolicyInputs(RELATIVE, image_size=32), radius=0.3, weight=50.0,
+                         accumulate_bumps=accumulate)
+    start, goal = np.array([-2.6, -1.0]), np.array([-0.4, -1.0])
+    memory.route_grids([_observation(plan, frame, start, 0.0, goal, new_episode=True)])
+    for _ in range(2):
+        memory.route_grids([_observation(plan, frame, start, math.pi / 2, goal, turned=True,
+                                         bump_bearing=-math.pi / 2)])
+    assert penalties == expected
+
+
 def test_sightings_send_the_route_around_furniture_before_the_robot_reaches_it(two_rooms):
     """A box the floor plan does not show, 1.2 m ahead in the left room: the oracle sensor sees it from the start
     and the route cue bends round it at once; a sighting of a floor-plan wall changes nothing."""

@@ -65,7 +65,7 @@ def make_agent(cfg: DictConfig, bench=None):
             inputs = to_dataclass(InputConfig, OmegaConf.to_container(cfg.model.inputs, resolve=True), "model.inputs")
         return RouteAgent(inputs, horizon=int(cfg.data.horizon), spacing=float(cfg.model.normalizer.spacing),
                           bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
-                          look_first_view=ev.look_first_view, sighting=_sighting_options(ev.obstacles))
+                          look_first_view=ev.look_first_view, memory=_memory_options(ev))
     if cfg.agent != "flodiff":
         raise ConfigError(f"agent must be 'flodiff', 'loc_astar' or 'route', got {cfg.agent!r}")
     return FloDiffAgent(policy, context_size=policy.hparams.context_size, image_size=policy.hparams.image_size,
@@ -73,7 +73,7 @@ def make_agent(cfg: DictConfig, bench=None):
                         policy_batch_size=int(ev.policy_batch_size),
                         restart_after_turn=bool(ev.restart_context_after_turn),
                         bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
-                        look_first_view=ev.look_first_view, sighting=_sighting_options(ev.obstacles),
+                        look_first_view=ev.look_first_view, memory=_memory_options(ev),
                         sample_choice=str(ev.sample_choice), clear_margin=float(cfg.rollout.robot_radius))
 
 
@@ -90,11 +90,14 @@ def _policy(cfg: DictConfig):
     return policy
 
 
-def _sighting_options(obstacles: DictConfig) -> dict:
-    """The route memory's sighting settings of ``evaluation.obstacles``."""
+def _memory_options(ev: DictConfig) -> dict:
+    """The route memory's settings of ``evaluation`` besides the bump radius and weight: its sightings'
+    (``evaluation.obstacles``) and ``bump_accumulate``."""
+    obstacles = ev.obstacles
     return {"sighting_radius": obstacles.radius, "frames_between": int(obstacles.frames_between),
             "min_views": int(obstacles.min_views), "pass_weight": float(obstacles.pass_weight),
-            "plan_margin": None if obstacles.plan_margin is None else float(obstacles.plan_margin)}
+            "plan_margin": None if obstacles.plan_margin is None else float(obstacles.plan_margin),
+            "accumulate_bumps": bool(ev.bump_accumulate)}
 
 
 def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
@@ -103,8 +106,8 @@ def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
               "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
               **{k: OmegaConf.to_container(cfg.evaluation[k]) if k == "obstacles" else cfg.evaluation[k]
                  for k in ("num_samples", "policy_batch_size", "restart_context_after_turn", "sampler",
-                           "diffusion_steps", "bump_radius", "bump_weight", "obstacles", "look_first_view",
-                           "sample_choice")}}
+                           "diffusion_steps", "bump_radius", "bump_weight", "bump_accumulate", "obstacles",
+                           "look_first_view", "sample_choice")}}
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):

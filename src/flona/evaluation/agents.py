@@ -136,14 +136,14 @@ class RouteAgent:
 
     def __init__(self, inputs: InputConfig, horizon: int = 32, spacing: float = 0.045, bump_radius: float = 0.0,
                  bump_weight: float = 50.0, sensor: ObstacleSensor | None = None, look_first_view: float | None = None,
-                 sighting: dict | None = None):
+                 memory: dict | None = None):
         if not inputs.uses_route:
             raise ValueError("RouteAgent needs the route cue: model.inputs.condition=relative, route_points > 0")
         if horizon < 1 or spacing <= 0:
             raise ValueError(f"RouteAgent: horizon >= 1 and spacing > 0 required, got {horizon}, {spacing}")
         self.inputs = PolicyInputs(inputs, image_size=16)
         self.horizon, self.spacing = horizon, spacing
-        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, **(sighting or {}))
+        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, **(memory or {}))
         self.frames_between = self.memory.frames_between
         self.uses_images = bool(getattr(sensor, "uses_images", False))
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
@@ -182,8 +182,8 @@ class FloDiffAgent:
     With ``restart_after_turn`` the context starts anew after a recovery turn, as the off-path training
     samples start at their turned pose.
 
-    ``bump_radius`` > 0 (bumps) and a ``sensor`` (sightings; ``sighting``: ``RouteMemory``'s keyword
-    options for them) give route-cue policies a ``RouteMemory``.
+    ``bump_radius`` > 0 (bumps) and a ``sensor`` (sightings) give route-cue policies a ``RouteMemory``
+    (``memory``: its other keyword options).
 
     ``sample_choice``: ``mean`` averages the ``num_samples`` chunks; ``clear`` (needs a ``sensor``) averages
     only those with the fewest waypoints past the free space the current frame shows
@@ -206,7 +206,7 @@ class FloDiffAgent:
                  device: torch.device | str | None = None, policy_batch_size: int = 16,
                  restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0,
                  sensor: ObstacleSensor | None = None, look_first_view: float | None = None,
-                 sighting: dict | None = None, sample_choice: str = "mean", clear_margin: float = 0.18):
+                 memory: dict | None = None, sample_choice: str = "mean", clear_margin: float = 0.18):
         if sample_choice not in ("mean", "clear"):
             raise ValueError(f"evaluation.sample_choice must be 'mean' or 'clear', got {sample_choice!r}")
         if sample_choice == "clear" and sensor is None:
@@ -221,7 +221,7 @@ class FloDiffAgent:
         self.restart_after_turn = restart_after_turn
         self.device = torch.device(device) if device is not None else None
         self.inputs = PolicyInputs(getattr(policy, "inputs_cfg", InputConfig()), image_size)
-        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, **(sighting or {}))
+        self.memory = RouteMemory(self.inputs, bump_radius, bump_weight, sensor, **(memory or {}))
         self.frames_between = self.memory.frames_between
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
         self.sample_choice, self.clear_margin = sample_choice, float(clear_margin)

@@ -5,7 +5,8 @@ only. ``RouteMemory`` remembers, per episode, two kinds of evidence of what else
 
 - **bumps** (``radius`` > 0): after a recovery turn the observation carries ``bump_bearing``, the blocked step's
   direction (what a bumper and the turn's odometry tell a robot); the bump is placed ``route_radius`` ahead of
-  the robot along it and the route grid's cells within ``radius`` of it cost ``1 + weight`` times more;
+  the robot along it and the route grid's cells within ``radius`` of it cost ``1 + weight`` times more (with
+  ``accumulate_bumps``, ``weight`` more per bump, on top of their sightings' cost);
 - **sightings** (a ``sensor``): per image column, the distance to the nearest obstacle seen by the camera
   (``ObstacleSensor``: the oracle on the traversability map, or a network), placed in the world from the pose
   estimate and weighed as ``flona.data.inputs`` describes (``PolicyInputs.sightings`` and ``sighting_penalty``:
@@ -213,7 +214,8 @@ class RouteMemory:
 
     def __init__(self, inputs: PolicyInputs, radius: float = 0.0, weight: float = 50.0,
                  sensor: ObstacleSensor | None = None, sighting_radius: float | None = None, frames_between: int = 0,
-                 min_views: int = 1, pass_weight: float = 0.0, plan_margin: float | None = None):
+                 min_views: int = 1, pass_weight: float = 0.0, plan_margin: float | None = None,
+                 accumulate_bumps: bool = False):
         if radius < 0 or weight < 0 or (sighting_radius is not None and sighting_radius < 0):
             raise ValueError("evaluation.bump_radius, evaluation.bump_weight and evaluation.obstacles.radius must be "
                              f">= 0, got {radius}, {weight}, {sighting_radius}")
@@ -226,6 +228,9 @@ class RouteMemory:
         self.frames_between = int(frames_between) if sensor is not None else 0
         self.min_views, self.pass_weight = int(min_views), float(pass_weight)
         self.plan_margin = plan_margin  # None: the inputs' plan_margin (what a policy trained with)
+        # True: each bump adds its weight to the cells near it, on top of what they cost already (sightings, earlier
+        # bumps), so that pushing again and again into the same place makes the way round it cheaper at last
+        self.accumulate_bumps = bool(accumulate_bumps)
         self._bumps: dict[int, list[np.ndarray]] = {}
         self._marks: dict[int, np.ndarray] = {}  # episode -> (n,) bumps' penalty per route-grid cell
         self._views: dict[int, np.ndarray] = {}  # episode -> (n,) frames whose sightings covered each cell
@@ -255,7 +260,8 @@ class RouteMemory:
             bump = bump_position(obs, c.route_radius) if self.radius > 0 else None
             if bump is not None:
                 self._bumps.setdefault(obs.key, []).append(bump)
-                marks[base.cells_near(bump[None], self.radius)] = self.weight
+                near = base.cells_near(bump[None], self.radius)
+                marks[near] = marks[near] + self.weight if self.accumulate_bumps else self.weight
             cost = marks
             if sightings is not None:
                 counts = self._views.setdefault(obs.key, np.zeros(len(base.cells), np.int32))
@@ -271,7 +277,8 @@ class RouteMemory:
                     if self.pass_weight > 0:
                         passes[self._passed_cells(base, view, distances)] += 1
                 seen = counts - self.pass_weight * passes >= self.min_views
-                cost = np.maximum(marks, np.where(seen, c.seen_weight, 0.0))
+                sighted = np.where(seen, c.seen_weight, 0.0)
+                cost = marks + sighted if self.accumulate_bumps else np.maximum(marks, sighted)
             last = self._costs.get(obs.key)
             if (cost.any() if last is None else not np.array_equal(cost, last)):
                 self._costs[obs.key] = cost.copy()
