@@ -29,12 +29,14 @@ from flona.io import atomic_write_text
 COMMON = ("+experiment=", "ckpt_path=", "data.root=", "hydra.", "evaluation.progress", "pose.checkpoint=")
 
 
-def _overrides(run_dir: Path) -> str:
+def _override_items(run_dir: Path) -> list[str]:
+    """The Hydra overrides a run was made with (``.hydra/overrides.yaml``; none without one)."""
     path = run_dir / ".hydra" / "overrides.yaml"
-    if not path.is_file():
-        return ""
-    items = yaml.safe_load(path.read_text()) or []
-    return " ".join(o for o in items if not o.startswith(COMMON))
+    return (yaml.safe_load(path.read_text()) or []) if path.is_file() else []
+
+
+def _overrides(run_dir: Path) -> str:
+    return " ".join(o for o in _override_items(run_dir) if not o.startswith(COMMON))
 
 
 def gather(dirs: list[Path], tau_d: str = "0.3", tau_c: str = "50") -> list[dict]:
@@ -123,12 +125,8 @@ def compare_main(argv: list[str]) -> int:
 def _setting_difference(run: Path, full: Path) -> str:
     """What sets ``run`` apart from ``full``: its Hydra overrides that ``full`` lacks, and ``without`` those of
     ``full`` it lacks (the checkpoint included: a lever of training shows as another ``ckpt_path``)."""
-    def items(d: Path) -> list[str]:
-        path = d / ".hydra" / "overrides.yaml"
-        found = (yaml.safe_load(path.read_text()) or []) if path.is_file() else []
-        return [o for o in found if not o.startswith(("hydra.", "evaluation.progress"))]
-
-    mine, theirs = items(run), items(full)
+    mine, theirs = ([o for o in _override_items(d) if not o.startswith(("hydra.", "evaluation.progress"))]
+                    for d in (run, full))
     text = " ".join([o for o in mine if o not in theirs] + [f"without {o}" for o in theirs if o not in mine])
     return text or run.name
 
