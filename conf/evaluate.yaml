@@ -31,6 +31,9 @@ evaluation:
   bump_weight: 50.0       #   at 1 + this many times the cost per metre (still through where there is no other way)
   bump_accumulate: false  #   true: each bump adds bump_weight on top of what its cells cost already (earlier bumps,
   #                         sightings), so that bumping again and again into one place turns the route round it
+  bump_veto: false        #   FloDiff: samples passing within bump_radius of a bump are dropped; with none left the
+  #                         plan is the route cue, which goes round the bumps (the data holds no states pressed
+  #                         against furniture, where the network's samples can lead back into it)
   look_first_view: null    # degrees (the camera's fov): a plan leading out of the view first turns the robot to
   #                         look (a few mm of motion), so that the next frame sees the way (route-cue agents; null: off)
   obstacles:              # sightings: the route cue avoids what the camera saw (route-cue agents only)

@@ -582,6 +582,30 @@ def test_waypoints_beyond_the_free_space_a_frame_shows():
     assert waypoints_beyond_view(ahead[None], angles, np.full(9, 3.0), 0.2).tolist() == [0]
 
 
+STEPS = torch.linspace(0.045, 1.44, 32)
+STRAIGHT = torch.stack([STEPS, torch.zeros(32)], -1)  # (32, 2) robot-frame metres
+ROUND_LEFT = torch.stack([STEPS, 0.6 * torch.clamp(STEPS / 0.8, max=1.0)], -1)  # 0.6 m to the left
+ROUND_RIGHT = ROUND_LEFT * torch.tensor([1.0, -1.0])
+
+
+class SplitPolicy(torch.nn.Module):
+    """Two samples per plan, straight ahead and round to the left; its route chunk goes round to the right."""
+    inputs_cfg, plan_token_source = RELATIVE, "plan"
+
+    def encode_frames(self, frames):
+        return frames.mean(dim=(2, 3))
+
+    def encode_floor_plan(self, floor_plan):
+        return floor_plan.mean(dim=(2, 3))
+
+    def predict_action_chunk(self, batch, num_samples=1, generator=None, frame="robot", average=True):
+        samples = torch.stack([STRAIGHT, ROUND_LEFT]).expand(len(batch["yaw"]), 2, 32, 2)
+        return samples.mean(1) if average else samples
+
+    def route_chunk(self, batch):
+        return ROUND_RIGHT.expand(len(batch["yaw"]), 32, 2)
+
+
 def test_flodiff_agent_keeps_the_samples_that_stay_in_the_free_space(two_rooms):
     """Two samples split round a box 1.2 m ahead that the oracle sensor sees: the mean of both runs into it,
     sample_choice=clear keeps the one that goes round; without a sensor it is refused."""
@@ -591,23 +615,6 @@ def test_flodiff_agent_keeps_the_samples_that_stay_in_the_free_space(two_rooms):
     trav = plan.copy()
     box = frame.world_to_index(np.array([[-1.6, -1.3], [-1.3, -0.7]]))
     trav[box[0][0]:box[0][1], box[1][0]:box[1][1]] = 0  # x in [-1.6, -1.3], y in [-1.3, -0.7]
-    steps = torch.linspace(0.045, 1.44, 32)
-    straight = torch.stack([steps, torch.zeros(32)], -1)
-    round_left = torch.stack([steps, 0.6 * torch.clamp(steps / 0.8, max=1.0)], -1)  # 0.6 m to the left
-
-    class SplitPolicy(torch.nn.Module):
-        inputs_cfg, plan_token_source = RELATIVE, "plan"
-
-        def encode_frames(self, frames):
-            return frames.mean(dim=(2, 3))
-
-        def encode_floor_plan(self, floor_plan):
-            return floor_plan.mean(dim=(2, 3))
-
-        def predict_action_chunk(self, batch, num_samples=1, generator=None, frame="robot", average=True):
-            samples = torch.stack([straight, round_left]).expand(len(batch["yaw"]), 2, 32, 2)
-            return samples.mean(1) if average else samples
-
     sensor = OracleObstacles({"A_0": (trav, frame)}, fov=45.0, columns=40, max_range=3.0)
     start, goal = np.array([-2.8, -1.0]), np.array([-0.4, -1.0])
     obs = dataclasses.replace(_observation(plan, frame, start, 0.0, goal, new_episode=True),
@@ -615,9 +622,36 @@ def test_flodiff_agent_keeps_the_samples_that_stay_in_the_free_space(two_rooms):
     plans = {choice: FloDiffAgent(SplitPolicy(), context_size=0, image_size=32, num_samples=2, policy_batch_size=8,
                                   sensor=sensor, sample_choice=choice).plan([obs])[0]
              for choice in ("mean", "clear")}
-    np.testing.assert_allclose(plans["mean"] - start, ((straight + round_left) / 2).numpy(), atol=1e-6)
-    np.testing.assert_allclose(plans["clear"] - start, round_left.numpy(), atol=1e-6)
+    np.testing.assert_allclose(plans["mean"] - start, ((STRAIGHT + ROUND_LEFT) / 2).numpy(), atol=1e-6)
+    np.testing.assert_allclose(plans["clear"] - start, ROUND_LEFT.numpy(), atol=1e-6)
     with pytest.raises(ValueError, match="evaluation.obstacles.sensor"):
         FloDiffAgent(SplitPolicy(), image_size=32, sample_choice="clear")
     with pytest.raises(ValueError, match="evaluation.sample_choice"):
         FloDiffAgent(SplitPolicy(), image_size=32, sensor=sensor, sample_choice="best")
+
+
+def test_bump_veto_drops_the_samples_that_lead_into_a_bump(two_rooms):
+    """A bump 1 m ahead: the straight sample passes through it and is dropped, the one round the left kept; right
+    after a bump at the robot's nose every sample starts within bump_radius of it and the plan is the route cue."""
+    plan, frame = two_rooms
+    start, goal = np.array([-2.8, -1.0]), np.array([-0.4, -1.0])
+
+    def observe(position, **kw):
+        return dataclasses.replace(_observation(plan, frame, position, 0.0, goal, **kw), image=np.zeros((32, 32, 3),
+                                                                                                    np.uint8))
+
+    agent = FloDiffAgent(SplitPolicy(), context_size=0, image_size=32, num_samples=2, policy_batch_size=8,
+                         bump_radius=0.3, bump_veto=True)
+    free = agent.plan([observe(start, new_episode=True)])[0]  # no bump yet: the mean of both
+    np.testing.assert_allclose(free - start, ((STRAIGHT + ROUND_LEFT) / 2).numpy(), atol=1e-6)
+    agent.plan([observe(start + [0.82, 0.0], turned=True, bump_bearing=0.0)])  # bumped at x = start + 1.0
+    np.testing.assert_allclose(agent.plan([observe(start)])[0] - start, ROUND_LEFT.numpy(), atol=1e-6)
+    np.testing.assert_allclose(agent.plan([observe(start, turned=True, bump_bearing=0.0)])[0] - start,
+                               ROUND_RIGHT.numpy(), atol=1e-6)
+    plain = FloDiffAgent(SplitPolicy(), context_size=0, image_size=32, num_samples=2, policy_batch_size=8,
+                         bump_radius=0.3)
+    plain.plan([observe(start + [0.82, 0.0], new_episode=True, turned=True, bump_bearing=0.0)])
+    np.testing.assert_allclose(plain.plan([observe(start)])[0] - start, ((STRAIGHT + ROUND_LEFT) / 2).numpy(),
+                               atol=1e-6)  # without the veto the mean still runs into it
+    with pytest.raises(ValueError, match="evaluation.bump_veto"):
+        FloDiffAgent(SplitPolicy(), image_size=32, bump_veto=True)

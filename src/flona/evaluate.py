@@ -74,7 +74,8 @@ def make_agent(cfg: DictConfig, bench=None):
                         restart_after_turn=bool(ev.restart_context_after_turn),
                         bump_radius=float(ev.bump_radius), bump_weight=float(ev.bump_weight), sensor=sensor,
                         look_first_view=ev.look_first_view, memory=_memory_options(ev),
-                        sample_choice=str(ev.sample_choice), clear_margin=float(cfg.rollout.robot_radius))
+                        sample_choice=str(ev.sample_choice), clear_margin=float(cfg.rollout.robot_radius),
+                        bump_veto=bool(ev.bump_veto))
 
 
 def _policy(cfg: DictConfig):
@@ -106,8 +107,8 @@ def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
               "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
               **{k: OmegaConf.to_container(cfg.evaluation[k]) if k == "obstacles" else cfg.evaluation[k]
                  for k in ("num_samples", "policy_batch_size", "restart_context_after_turn", "sampler",
-                           "diffusion_steps", "bump_radius", "bump_weight", "bump_accumulate", "obstacles",
-                           "look_first_view", "sample_choice")}}
+                           "diffusion_steps", "bump_radius", "bump_weight", "bump_accumulate", "bump_veto",
+                           "obstacles", "look_first_view", "sample_choice")}}
     path = run_dir / "evaluation.json"
     if cfg.evaluation.resume and path.is_file() and (run_dir / "episodes.jsonl").is_file():
         if json.loads(path.read_text()) != json.loads(json.dumps(record)):

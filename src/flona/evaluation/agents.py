@@ -190,6 +190,11 @@ class FloDiffAgent:
     (``waypoints_beyond_view``, ``clear_margin`` metres short of what each column saw): where the samples
     split round an obstacle, the mean of both sides would run into it.
 
+    ``bump_veto`` (needs bump memory): samples with a waypoint within ``bump_radius`` of a place the robot
+    bumped into are dropped before the choice; where none is left the plan is the route cue itself
+    (``policy.route_chunk``), which the memory turns round the bumps. The training data holds no states
+    pressed against furniture, and there the network's samples can lead back into what the robot touches.
+
     Reproducibility: each observation's diffusion noise comes from a CPU generator seeded with its ``seed``,
     and the policy always runs on batches of exactly ``policy_batch_size`` rows: the plans on observations
     (the last batch padded with copies of the last observation) and the encoders on the new frames (the
@@ -206,12 +211,16 @@ class FloDiffAgent:
                  device: torch.device | str | None = None, policy_batch_size: int = 16,
                  restart_after_turn: bool = True, bump_radius: float = 0.0, bump_weight: float = 50.0,
                  sensor: ObstacleSensor | None = None, look_first_view: float | None = None,
-                 memory: dict | None = None, sample_choice: str = "mean", clear_margin: float = 0.18):
+                 memory: dict | None = None, sample_choice: str = "mean", clear_margin: float = 0.18,
+                 bump_veto: bool = False):
         if sample_choice not in ("mean", "clear"):
             raise ValueError(f"evaluation.sample_choice must be 'mean' or 'clear', got {sample_choice!r}")
         if sample_choice == "clear" and sensor is None:
             raise ValueError("evaluation.sample_choice=clear reads the free space from an obstacle sensor: set "
                              "evaluation.obstacles.sensor")
+        if bump_veto and not bump_radius > 0:
+            raise ValueError("evaluation.bump_veto drops samples that lead into remembered bumps: it needs bump "
+                             f"memory (evaluation.bump_radius > 0, got {bump_radius})")
         if context_size < 0 or image_size < 16 or num_samples < 1 or policy_batch_size < 1:
             raise ValueError(f"FloDiffAgent: context_size >= 0, image_size >= 16, num_samples >= 1 and "
                              f"policy_batch_size >= 1 required, got {context_size}, {image_size}, {num_samples}, "
@@ -225,6 +234,10 @@ class FloDiffAgent:
         self.frames_between = self.memory.frames_between
         self.look_first_view = look_first_view  # degrees of view: turn to look before moving out of it (None: off)
         self.sample_choice, self.clear_margin = sample_choice, float(clear_margin)
+        if bump_veto and not self.memory.active:
+            raise ValueError("evaluation.bump_veto falls back on the route cue: the policy has none "
+                             "(model.inputs.condition=relative, route_points > 0)")
+        self.bump_veto = bool(bump_veto)
         self._tokens: dict[int, deque] = {}  # episode -> (d_model,) tokens of its last context_size + 1 frames
         self._plan_tokens: dict[str, torch.Tensor] = {}  # scene -> (d_model,) floor-plan token
 
@@ -303,10 +316,10 @@ class FloDiffAgent:
             for start in range(0, n + pad, k):
                 batch = {key: v[start:start + k].to(device) for key, v in inputs.items()}
                 generators = [torch.Generator().manual_seed(s) for s in seeds[start:start + k]]
-                if self.sample_choice == "clear":
-                    local = self._clear_mean(self.policy.predict_action_chunk(
+                if self.sample_choice == "clear" or self.bump_veto:
+                    local = self._chosen(self.policy.predict_action_chunk(
                         batch, num_samples=self.num_samples, generator=generators, frame="robot", average=False),
-                        observations[start:start + k])
+                        observations[start:start + k], batch)
                 else:
                     local = self.policy.predict_action_chunk(batch, num_samples=self.num_samples,
                                                              generator=generators, frame="robot")
@@ -322,19 +335,39 @@ class FloDiffAgent:
             plans = [look_first(p, o.position, o.yaw, half) for p, o in zip(plans, observations)]
         return plans
 
-    def _clear_mean(self, samples: torch.Tensor, observations: list[Observation]) -> torch.Tensor:
-        """(k, S, H, 2) robot-frame samples -> (k, H, 2): per row the mean of the samples with the fewest
-        waypoints past the current frame's free space (all of them for padding rows and unread frames)."""
+    def _chosen(self, samples: torch.Tensor, observations: list[Observation], batch: dict) -> torch.Tensor:
+        """(k, S, H, 2) robot-frame samples -> (k, H, 2): per row the mean of the samples kept by ``bump_veto``
+        and, with ``sample_choice=clear``, of those among them with the fewest waypoints past the current frame's
+        free space; the route cue where the veto keeps none (padding rows and unread frames: all samples)."""
+        fallback = self.policy.route_chunk(batch) if self.bump_veto else None
         rows = []
         for i in range(len(samples)):
-            reading = self.memory.reading(observations[i].key) if i < len(observations) else None
             keep = torch.ones(samples.shape[1], dtype=torch.bool)
+            obs = observations[i] if i < len(observations) else None
+            if obs is not None and self.bump_veto:
+                keep = self._clear_of_bumps(samples[i].detach().cpu(), obs)
+                if not keep.any():
+                    rows.append(fallback[i].to(samples))
+                    continue
+            reading = self.memory.reading(obs.key) if obs is not None and self.sample_choice == "clear" else None
             if reading is not None:
-                beyond = waypoints_beyond_view(samples[i].detach().cpu().numpy(), self.memory.sensor.angles,
-                                               reading, self.clear_margin)
-                keep = torch.from_numpy(beyond == beyond.min())
+                beyond = torch.from_numpy(waypoints_beyond_view(samples[i].detach().cpu().numpy(),
+                                                                self.memory.sensor.angles, reading, self.clear_margin))
+                keep = keep & (beyond == beyond[keep].min())
             rows.append(samples[i, keep.to(samples.device)].mean(0))
         return torch.stack(rows)
+
+    def _clear_of_bumps(self, samples: torch.Tensor, obs: Observation) -> torch.Tensor:
+        """(S,) whether each of (S, H, 2) robot-frame samples keeps all its waypoints over ``bump_radius`` from
+        the bumps of ``obs``'s episode."""
+        from flona.policies.priors import rotate
+
+        bumps = self.memory.bumps(obs.key)
+        if not bumps:
+            return torch.ones(samples.shape[0], dtype=torch.bool)
+        local = rotate(torch.from_numpy(np.stack(bumps) - obs.position)[None], torch.tensor([-obs.yaw]))[0]
+        gaps = torch.cdist(samples.double().reshape(-1, 2), local).view(*samples.shape[:2], -1)  # (S, H, K)
+        return (gaps > self.memory.radius).all(-1).all(-1)
 
     def forget(self, key: int) -> None:
         self._tokens.pop(key, None)

@@ -198,10 +198,12 @@ class FloDiffPolicy(L.LightningModule):
         if self.action_prior == "goal":
             return straight_line_reference(batch["position"], batch["yaw"], batch["goal"], self.horizon, spacing)
         if self.action_prior == "route":
-            return self._route_reference(batch)
+            return self.route_chunk(batch)
         return None
 
-    def _route_reference(self, batch: dict) -> torch.Tensor:
+    def route_chunk(self, batch: dict) -> torch.Tensor:
+        """(B, H, 2) robot-frame metres: the chunk's steps along the batch's route cue (what the route follower
+        drives)."""
         c = self.inputs_cfg
         return route_reference(batch["route"], c.route_points * c.route_spacing, self.horizon,
                                self.normalizer_cfg.spacing)
@@ -301,7 +303,7 @@ class FloDiffPolicy(L.LightningModule):
                                                            self.horizon, spacing),
                       "ahead_": straight_ahead_reference(expert.shape[0], self.horizon, spacing, expert)}
         if "route" in batch:  # following the floor-plan route: what planning on the floor plan does
-            references["route_"] = prior if self.action_prior == "route" else self._route_reference(batch)
+            references["route_"] = prior if self.action_prior == "route" else self.route_chunk(batch)
         metrics = {k: info[k] for k in ("diffusion_loss", "distance_error", "clamped_share")}
         metrics.update({k: info[k] for k in ("pose_error", "obstacle_l1") if k in info})
         for name, pred in references.items():
