@@ -2,6 +2,7 @@
 
     python benchmarks/evaluation_time.py --ckpt <loc_gt run>/checkpoints/last.ckpt [--root data/small]
                                          [--episodes 240] [--settings reencode ddpm3 ddpm3_2] [--workers 0 2]
+                                         [--sensor <obstacle_depth run>/checkpoints/last.ckpt]
 
 Runs ``flona.evaluate`` (+experiment=loc_gt, GT pose, paper protocol, seed 0, bump memory) on the same first
 ``--episodes`` test episodes in each setting and prints the wall time, episodes per minute, the speed-up over
@@ -13,7 +14,9 @@ the first setting, and SR [95 %] / SPL at tau_c = 50, tau_d = 0.3 m:
 - ``ddpm10``: the agent keeps frame and floor-plan tokens; DDPM in 10 steps, 8 samples per plan;
 - ``ddpm3``: the same with DDPM in 3 of its 10 steps (t = 6, 3, 0: the default recipe's sampler);
 - ``ddpm3_2``: the same with 2 samples per plan (the default evaluation of the default recipe);
-- ``ddim3``: DDIM in 3 steps (not run unless named).
+- ``ddim3``: DDIM in 3 steps (not run unless named);
+- ``sensor``: ``ddpm3`` with the obstacle sensor ``--sensor`` reading every plan's frame, radius 0.4 m, looking
+  first at 45 deg and a bump weighing 500 (the camera recipe of docs/evaluation.md; not run unless named).
 
 Each setting runs once per ``--workers`` count (``evaluation.workers``: simulation worker processes, 0: in
 this process; the trajectories do not depend on it) and writes a full run dir (under a temporary folder,
@@ -43,6 +46,9 @@ SETTINGS = {
     "ddpm3": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
     "ddpm3_2": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=2"],
     "ddim3": ["evaluation.sampler=ddim", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
+    "sensor": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=8",
+               "evaluation.obstacles.sensor=network", "evaluation.obstacles.radius=0.4", "evaluation.look_first_view=45",
+               "evaluation.bump_weight=500"],
 }
 
 
@@ -69,7 +75,7 @@ class ReencodingAgent(FloDiffAgent):
         return {key: torch.from_numpy(np.stack([r[key] for r in rows])) for key in rows[0]}
 
 
-def run(setting: str, workers: int, ckpt: str, root: str, episodes: int, out: Path) -> dict:
+def run(setting: str, workers: int, ckpt: str, root: str, episodes: int, out: Path, sensor: str | None = None) -> dict:
     make_agent = evaluate_module.make_agent
     if setting.startswith("reencode"):
         evaluate_module.make_agent = lambda cfg, bench=None: ReencodingAgent.like(make_agent(cfg, bench))
@@ -78,7 +84,8 @@ def run(setting: str, workers: int, ckpt: str, root: str, episodes: int, out: Pa
         cfg = compose("evaluate", ["+experiment=loc_gt", f"ckpt_path={ckpt}", f"data.root={root}",
                                    f"evaluation.max_episodes={episodes}", "evaluation.plots=0",
                                    "evaluation.progress=false", "logger=none", f"run_dir={run_dir}",
-                                   f"evaluation.workers={workers}", *SETTINGS[setting]])
+                                   f"evaluation.workers={workers}", *SETTINGS[setting],
+                                   *([f"evaluation.obstacles.checkpoint={sensor}"] if setting == "sensor" else [])])
         t = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()):  # its tables: the summary below has them
             evaluate_module.evaluate(cfg)
@@ -97,12 +104,16 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=240, help="the first this many test episodes")
     parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=["reencode", "ddpm3", "ddpm3_2"])
     parser.add_argument("--workers", type=int, nargs="+", default=[0], help="evaluation.workers counts to run")
+    parser.add_argument("--sensor", help="the obstacle sensor checkpoint of the sensor setting")
     args = parser.parse_args()
+    if "sensor" in args.settings and not args.sensor:
+        parser.error("--settings sensor needs --sensor <obstacle_depth run>/checkpoints/last.ckpt")
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for setting in args.settings:
             for workers in args.workers:
-                rows[setting, workers] = r = run(setting, workers, args.ckpt, args.root, args.episodes, Path(tmp))
+                rows[setting, workers] = r = run(setting, workers, args.ckpt, args.root, args.episodes, Path(tmp),
+                                                 args.sensor)
                 print(f"{setting}, {workers} workers: {r['seconds'] / 60:.2f} min, SR {r['sr']:.1f}", flush=True)
     base = next(iter(rows.values()))["seconds"]
     print(f"\n{'setting':<10} {'workers':>7} {'episodes':>8} {'minutes':>8} {'episodes/min':>12} {'speed-up':>8}  "

@@ -365,7 +365,8 @@ class FloDiffAgent:
         bumps = self.memory.bumps(obs.key)
         if not bumps:
             return torch.ones(samples.shape[0], dtype=torch.bool)
-        local = rotate(torch.from_numpy(np.stack(bumps) - obs.position)[None], torch.tensor([-obs.yaw]))[0]
+        offsets = torch.from_numpy(np.stack(bumps) - obs.position)[None]  # (1, K, 2) world metres from the robot
+        local = rotate(offsets, torch.tensor([-obs.yaw], dtype=torch.float64))[0]
         gaps = torch.cdist(samples.double().reshape(-1, 2), local).view(*samples.shape[:2], -1)  # (S, H, K)
         return (gaps > self.memory.radius).all(-1).all(-1)
 
