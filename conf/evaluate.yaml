@@ -71,6 +71,8 @@ evaluation:
   #                         (model.diffusion.num_inference_steps); k steps cost k/10 of the U-Net work of 10, and
   #                         accuracy (benchmarks/replan_latency.py --accuracy): measure the success rate first
   device: cpu             # cuda for the policy on a GPU
+  threads: null           # torch's intra-op CPU threads (null: its default, one per core); the policy's last float
+  #                         bits, so the paths, depend on it (the documented evaluations ran with 1)
   plots: 6                # the first k episodes drawn over their floor plans
   resume: true            # keep episodes already written in run_dir
   progress: true

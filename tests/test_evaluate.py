@@ -96,11 +96,21 @@ def test_flodiff_checkpoint_evaluates(micro_world, tiny_checkpoint, tmp_path):
     _check_outputs(tmp_path, metrics, 2)
     assert report_main([str(tmp_path)]) == 0
     record = json.loads((tmp_path / "evaluation.json").read_text())
-    assert (record["sampler"], record["diffusion_steps"]) == ("ddim", 4)
+    assert (record["sampler"], record["diffusion_steps"], record["threads"]) == ("ddim", 4, torch.get_num_threads())
     with pytest.raises(ValueError, match="another evaluation"):  # other sampling: not resumed
         evaluate(eval_cfg(tmp_path, micro_world, *args, "evaluation.diffusion_steps=5"))
     with pytest.raises(ValueError, match=r"evaluation.diffusion_steps must be an integer from 1 to .* \(10\)"):
         evaluate(eval_cfg(tmp_path / "bad", micro_world, *args, "evaluation.diffusion_steps=11"))
+    threads = torch.get_num_threads()
+    try:  # another thread count: other last float bits, so not resumed
+        with pytest.raises(ValueError, match="another evaluation"):
+            evaluate(eval_cfg(tmp_path, micro_world, *args, "evaluation.diffusion_steps=4",
+                              f"evaluation.threads={threads + 1}"))
+        assert torch.get_num_threads() == threads + 1
+    finally:
+        torch.set_num_threads(threads)
+    with pytest.raises(ValueError, match="evaluation.threads must be a positive integer"):
+        evaluate(eval_cfg(tmp_path / "bad", micro_world, *args, "evaluation.threads=0"))
 
 
 def repeated_outputs(run_dir):

@@ -101,10 +101,25 @@ def _memory_options(ev: DictConfig) -> dict:
             "accumulate_bumps": bool(ev.bump_accumulate)}
 
 
+def _set_threads(threads) -> None:
+    """``evaluation.threads`` intra-op CPU threads for torch (None: leave its default, one per core). The kernels
+    split their sums by thread, so the policy's last float bits, and through the closed loop its paths, depend
+    on the count: the resume record holds it."""
+    if threads is None:
+        return
+    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+        raise ConfigError(f"evaluation.threads must be a positive integer or null, got {threads!r}")
+    import torch
+
+    torch.set_num_threads(threads)
+
+
 def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
     """Episodes already in ``run_dir`` are reused only when they come from the very same method and settings."""
+    import torch
+
     record = {"experiment": cfg.experiment, "agent": cfg.agent, "ckpt_path": cfg.ckpt_path,
-              "seed": cfg.seed, **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
+              "seed": cfg.seed, "threads": torch.get_num_threads(), **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
               **{k: OmegaConf.to_container(cfg.evaluation[k]) if k == "obstacles" else cfg.evaluation[k]
                  for k in ("num_samples", "policy_batch_size", "restart_context_after_turn", "sampler",
                            "diffusion_steps", "bump_radius", "bump_weight", "bump_accumulate", "bump_veto",
@@ -137,6 +152,7 @@ def evaluate(cfg: DictConfig) -> dict:
     from flona.evaluation.rollout import evaluate_episodes
 
     ev = cfg.evaluation
+    _set_threads(ev.threads)
     _check_resumable(run_dir, cfg)
     protocol = to_dataclass(RolloutProtocol, cfg.rollout, "rollout")
     scoring = to_dataclass(MetricsConfig, cfg.metrics, "metrics")
