@@ -119,7 +119,8 @@ def _check_resumable(run_dir: Path, cfg: DictConfig) -> None:
     import torch
 
     record = {"experiment": cfg.experiment, "agent": cfg.agent, "ckpt_path": cfg.ckpt_path,
-              "seed": cfg.seed, "threads": torch.get_num_threads(), **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
+              "seed": cfg.seed, "threads": torch.get_num_threads(),
+              **{k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("pose", "rollout")},
               **{k: OmegaConf.to_container(cfg.evaluation[k]) if k == "obstacles" else cfg.evaluation[k]
                  for k in ("num_samples", "policy_batch_size", "restart_context_after_turn", "sampler",
                            "diffusion_steps", "bump_radius", "bump_weight", "bump_accumulate", "bump_veto",
@@ -136,6 +137,7 @@ def evaluate(cfg: DictConfig) -> dict:
     """Roll out the method of ``cfg`` on every test episode; writes DESIGN 1.4's files into the run dir."""
     silence_library_noise()
     run_dir = resolve_run_dir(cfg)
+    _set_threads(cfg.evaluation.threads)
     ds = ensure_world(cfg)
     if cfg.data.get("check", True):  # what the run reads: the frames only for the localizer
         localizer = cfg.task == "localizer"
@@ -152,7 +154,6 @@ def evaluate(cfg: DictConfig) -> dict:
     from flona.evaluation.rollout import evaluate_episodes
 
     ev = cfg.evaluation
-    _set_threads(ev.threads)
     _check_resumable(run_dir, cfg)
     protocol = to_dataclass(RolloutProtocol, cfg.rollout, "rollout")
     scoring = to_dataclass(MetricsConfig, cfg.metrics, "metrics")
