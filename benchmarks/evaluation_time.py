@@ -46,10 +46,9 @@ SETTINGS = {
     "ddpm3": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
     "ddpm3_2": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=2"],
     "ddim3": ["evaluation.sampler=ddim", "evaluation.diffusion_steps=3", "evaluation.num_samples=8"],
-    "sensor": ["evaluation.sampler=ddpm", "evaluation.diffusion_steps=3", "evaluation.num_samples=8",
-               "evaluation.obstacles.sensor=network", "evaluation.obstacles.radius=0.4", "evaluation.look_first_view=45",
-               "evaluation.bump_weight=500"],
 }
+SETTINGS["sensor"] = [*SETTINGS["ddpm3"], "evaluation.obstacles.sensor=network", "evaluation.obstacles.radius=0.4",
+                      "evaluation.look_first_view=45", "evaluation.bump_weight=500"]
 
 
 class ReencodingAgent(FloDiffAgent):
