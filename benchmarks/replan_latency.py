@@ -2,7 +2,7 @@
 
     python benchmarks/replan_latency.py [--ckpt PATH] [--samples 1 2 8 30] [--batches 1 16] [--ddpm 3] [--ddim 3]
                                         [--repeats 3] [--threads 2] [--clock wall|cpu] [--compile]
-                                        [--accuracy DATA_ROOT]
+                                        [--accuracy DATA_ROOT] [--sensor OBSTACLE_CKPT]
 
 The model is the default Loc-FloDiff (``+experiment=loc_gt``, randomly initialised: the cost does not
 depend on the weights) or the checkpoint ``--ckpt``. One re-plan of B observations, timed by stage:
@@ -32,7 +32,10 @@ channels-last encoders vs not, bfloat16 autocast (for information: other numeric
 ``--compile`` the U-Net under torch.compile (compile time and step time, to see whether it pays back
 within an evaluation). ``--accuracy DATA_ROOT`` (with ``--ckpt``) prints what fewer steps cost offline: the
 ADE / FDE (m) of the chunks (2 samples averaged) against the expert on 128 validation samples of that
-dataset, for each sampler.
+dataset, for each sampler. ``--sensor`` (an ``+experiment=obstacle_depth`` checkpoint) adds the obstacle sensor
+of the camera recipe (``evaluation.obstacles.sensor=network``): its ms on the current frame of each of the B
+observations (``evaluation.obstacles.frames_between=0``, the default: one frame per plan) and the re-plan's rate
+with it, for every row (the route memory's A* over the sightings is not timed).
 """
 
 from __future__ import annotations
@@ -166,6 +169,14 @@ def end_to_end(policy, batch: dict, tokens: dict, mode: str, samples: int, repea
     return fastest(replan, repeats)
 
 
+def sensor_stage(sensor, b: int, repeats: int) -> float:
+    """ms of the obstacle sensor on B uint8 frames (the current frame of each observation)."""
+    import numpy as np
+
+    frames = np.random.default_rng(0).integers(0, 256, (b, sensor.image_size, sensor.image_size, 3), dtype=np.uint8)
+    return fastest(lambda: sensor.read_frames(list(frames)), repeats)
+
+
 def tricks(policy, repeats: int, compile_unet: bool) -> None:
     """no_grad vs inference mode, channels-last vs not, and optionally torch.compile, on batch 16 / 2 samples."""
     net = policy.inference_net
@@ -245,6 +256,7 @@ def main() -> None:
     parser.add_argument("--clock", choices=list(CLOCKS), default="wall", help="wall: latency; cpu: CPU time")
     parser.add_argument("--compile", action="store_true", help="also time the U-Net under torch.compile")
     parser.add_argument("--accuracy", metavar="DATA_ROOT", help="with --ckpt: validation ADE/FDE per sampler")
+    parser.add_argument("--sensor", metavar="OBSTACLE_CKPT", help="also time this obstacle sensor per re-plan")
     args = parser.parse_args()
     if args.accuracy and not args.ckpt:
         parser.error("--accuracy needs --ckpt (a random model has no accuracy to lose)")
@@ -253,6 +265,11 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     policy = load_policy(args.ckpt)
+    sensor = None
+    if args.sensor:
+        from flona.evaluation.route_memory import NetworkObstacles
+
+        sensor = NetworkObstacles(args.sensor, key="--sensor")
     own = (policy.diffusion_cfg.inference, policy.diffusion_cfg.num_inference_steps)
     added = [("ddpm", k) for k in args.ddpm] + [("ddim", k) for k in args.ddim]
     samplers = [own] + [s for i, s in enumerate(added) if s != own and s not in added[:i]]
@@ -260,7 +277,8 @@ def main() -> None:
           f"{policy.image_size} px, C+1 = {policy.context_size + 1} frames, horizon {policy.horizon}, "
           f"floor plan token from {policy.plan_token_source}; {torch.get_num_threads()} threads, {args.clock} clock")
     header = (f"{'B':>3} {'mode':8} {'samples':>7} {'sampler':8} {'frames':>7} {'plan':>6} {'fusion':>6} "
-              f"{'unet':>7} {'sched':>6} {'sum':>7} {'e2e ms':>7} {'Hz':>6} {'vs images':>9}")
+              f"{'unet':>7} {'sched':>6} {'sum':>7} {'e2e ms':>7} {'Hz':>6} {'vs images':>9}"
+              + (f" {'sensor':>7} {'+sensor Hz':>10}" if sensor else ""))
     print(header + "\n" + "-" * len(header))
     ratios = []
     with torch.inference_mode():
@@ -269,6 +287,7 @@ def main() -> None:
             tokens = token_batch(policy, batch)
             encoders = {mode: encoder_stages(policy, batch, mode, args.repeats) for mode in MODES}
             fusion = fusion_stage(policy, tokens, args.repeats)
+            sensed = sensor_stage(sensor, b, args.repeats) if sensor else None
             for inference, steps in samplers:
                 policy.set_sampler(inference, steps)
                 for samples in args.samples:
@@ -280,13 +299,16 @@ def main() -> None:
                         e2e = end_to_end(policy, batch, tokens, mode, samples, args.repeats)
                         base = e2e if mode == "images" else base
                         ratio = "" if mode == "images" else f"{base / e2e:.2f}x"
+                        extra = f" {sensed:7.1f} {1e3 / (e2e + sensed):10.1f}" if sensor else ""
                         print(f"{b:>3} {mode:8} {samples:>7} {inference}{steps:<4} {e['frames']:7.1f} {e['plan']:6.1f} "
                               f"{fusion:6.1f} {unet:7.1f} {sched:6.1f} {total:7.1f} {e2e:7.1f} {1e3 / e2e:6.1f} "
-                              f"{ratio:>9}", flush=True)
+                              f"{ratio:>9}{extra}", flush=True)
                         ratios.append((b, mode, samples, inference, steps, e2e))
             policy.set_sampler(*own)
     print(f"(ms per re-plan of B observations, {args.clock} clock; e2e: fastest end-to-end re-plan; "
-          "Hz = 1000 / e2e; vs images: e2e speed-up over feeding the images)")
+          "Hz = 1000 / e2e; vs images: e2e speed-up over feeding the images"
+          + ("; sensor: the obstacle sensor on the B current frames, +sensor Hz: 1000 / (e2e + sensor))"
+             if sensor else ")"))
     e2e = {(b, m, s, i, k): ms for b, m, s, i, k, ms in ratios}
     for inference, steps in samplers[1:]:
         pairs = [(b, s, e2e[(b, "robot", s, *own)] / e2e[(b, "robot", s, inference, steps)])
