@@ -290,6 +290,24 @@ def test_a_policys_obstacle_head_as_the_sensor(micro_world, tmp_path):
         evaluate(eval_cfg(tmp_path / "none", micro_world, "+experiment=route_gt", *args[:-1]))
 
 
+def test_a_policy_with_a_depth_sensor_rolls_out_from_its_checkpoint(micro_world, tmp_path):
+    """model.depth_sensor: the checkpoint holds the frozen sensor's weights beside the policy's, the evaluation
+    loads it and the agent feeds the sensor's depths of each current frame."""
+    from test_policy import _depth_sensor
+
+    torch.manual_seed(0)
+    cfg = compose("train", ["+experiment=loc_gt", *TINY_MODEL, f"data.root={micro_world}",
+                            f"model.depth_sensor={_depth_sensor(tmp_path)}"])
+    model = instantiate(cfg.model).eval()
+    assert any(k.startswith("depth_sensor.") for k in model.state_dict())
+    path = tmp_path / "depths.ckpt"
+    torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams),
+                "pytorch-lightning_version": L.__version__}, path)
+    metrics = evaluate(eval_cfg(tmp_path / "run", micro_world, "+experiment=loc_gt", "evaluation.max_episodes=2",
+                                "logger=none", f"ckpt_path={path}"))
+    assert metrics["episodes"] == 2
+
+
 def test_missing_checkpoint_is_named(micro_world, tmp_path):
     with pytest.raises(ValueError, match="ckpt_path"):
         evaluate(eval_cfg(tmp_path, micro_world, "+experiment=loc_gt"))

@@ -18,7 +18,7 @@ from flona.evaluation.agents import FloDiffAgent
 from flona.evaluation.rollout import Observation
 from flona.map_frame import MapFrame
 from flona.planning.route import RouteGrid, route_ahead
-from test_policy import tiny_policy
+from test_policy import _depth_sensor, tiny_policy
 
 RELATIVE = InputConfig(condition="relative", route_points=8, route_spacing=0.25, route_clearance=0.1)
 
@@ -84,8 +84,11 @@ def test_goal_vector_is_scaled_to_about_one():
     np.testing.assert_allclose(near, [0.0, -0.5, math.tanh(0.1)], atol=1e-6)
 
 
-def test_training_and_rollout_inputs_are_equal_for_the_same_state(micro_world):
-    """A training sample and the agent's batch for the same frames, pose and goal hold the same inputs."""
+@pytest.mark.parametrize("with_depth_sensor", [False, True])
+def test_training_and_rollout_inputs_are_equal_for_the_same_state(micro_world, tmp_path, with_depth_sensor):
+    """A training sample and the agent's batch for the same frames, pose and goal hold the same inputs; with a
+    depth sensor (model.depth_sensor) the batch adds the sensor's depths of the current frame, which the
+    policy reads from the sample's last image in training."""
     cfg = SegmentConfig(context_size=3, horizon=8, image_size=32, goal_min_offset=1, inputs=RELATIVE)
     ds = FloNaDataset(micro_world)
     sampler = SegmentSampler(ds, cfg)
@@ -94,14 +97,18 @@ def test_training_and_rollout_inputs_are_equal_for_the_same_state(micro_world):
     t, g = 5, 30
     sample = sampler.sample(scene, k, t, g)
 
-    policy = tiny_policy("loc", inputs=dataclasses.asdict(RELATIVE))
+    sensor = _depth_sensor(tmp_path) if with_depth_sensor else None
+    policy = tiny_policy("loc", inputs=dataclasses.asdict(RELATIVE), depth_sensor=sensor)
     agent = FloDiffAgent(policy, context_size=3, image_size=32)
     frames = [ds.frame(scene, k, i) for i in range(t - 3, t + 1)]
     obs = Observation(0, True, scene, ds.floor_plan(scene), ds.map_frame(scene), frames[-1], frames[:-1],
                       traj[t, :2], float(trajectory_yaws(traj[t:t + 1])[0]), traj[g, :2])
     batch = agent.batch([obs])
-    assert set(batch) == set(sample) - {"waypoints", "distance", "obs_images", "floor_plan"} | {"obs_tokens",
-                                                                                              "plan_token"}
+    added = {"obs_tokens", "plan_token"} | ({"camera_depths"} if with_depth_sensor else set())
+    assert set(batch) == set(sample) - {"waypoints", "distance", "obs_images", "floor_plan"} | added
+    if with_depth_sensor:
+        expected = policy.camera_depths(torch.from_numpy(sample["obs_images"][-1:]))
+        torch.testing.assert_close(batch.pop("camera_depths"), expected, rtol=0, atol=1e-5)
     # the images' tokens, as the policy encodes the training sample's images
     tokens = policy.encode_frames(torch.from_numpy(sample["obs_images"]))
     plan_token = policy.encode_floor_plan(torch.from_numpy(sample["floor_plan"])[None])

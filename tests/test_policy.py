@@ -148,6 +148,69 @@ def test_the_obstacle_head_reads_the_current_frame_and_adds_its_l1(reads):
         tiny_policy(loss_weights=dict(obstacle=float("nan")))
 
 
+def _depth_sensor(tmp_path, columns=6, depth_map="traversability", image_size=S):
+    """A tiny obstacle-sensor checkpoint (an F3Loc column-depth network) for model.depth_sensor."""
+    from flona.localization import F3LocLocalizer
+    from test_localizer_integration import TINY_NET
+
+    torch.manual_seed(0)
+    sensor = F3LocLocalizer(num_columns=columns, fov=45.0, **TINY_NET)
+    path = tmp_path / f"sensor_{depth_map}_{image_size}.ckpt"
+    torch.save({"state_dict": sensor.state_dict(), "hyper_parameters": dict(sensor.hparams),
+                "datamodule_hyper_parameters": {"image_size": image_size, "depth_map": depth_map}}, path)
+    return str(path)
+
+
+def test_the_depth_sensor_joins_the_condition_from_the_current_frame(tmp_path):
+    """model.depth_sensor: the frozen sensor's column depths of the current frame join the relative condition;
+    training reads them from the images, inference from the images or as camera_depths beside the tokens, and
+    both give the same chunks; only the current frame's content matters to them, the sensor is never trained,
+    and a sensor that sees no furniture, reads other frames or an absolute condition is refused."""
+    path = _depth_sensor(tmp_path)
+    relative = dict(condition="relative")
+    policy = tiny_policy(depth_sensor=path, inputs=relative)
+    assert policy.sensor_columns == 6 and policy.relative_features == 3 + 2 * 8 + 6
+    assert not any(p.requires_grad for p in policy.depth_sensor.parameters())
+    assert all(not name.startswith("depth_sensor") for name, _ in policy.named_parameters() if _.requires_grad)
+    batch = make_batch()
+    loss, _ = policy(batch, generator=seeded())
+    loss.backward()
+    assert all(p.grad is None for p in policy.depth_sensor.parameters())
+    current = batch["obs_images"][:, -1]
+    depths = policy.camera_depths(current)
+    assert depths.shape == (4, 6) and (depths >= 0).all()
+    torch.testing.assert_close(depths, policy.depth_sensor.column_depths_eval(current))
+    inference = {k: v for k, v in batch.items() if k not in ("waypoints", "distance")}
+    images = inference["obs_images"]
+    tokens = {**{k: v for k, v in inference.items() if k not in ("obs_images", "floor_plan")},
+              "obs_tokens": policy.encode_frames(images.flatten(0, 1)).view(4, 4, -1),
+              "plan_token": policy.encode_floor_plan(inference["floor_plan"])}
+    expected = policy.predict_action_chunk(inference, 2, generator=[seeded(i) for i in range(4)], frame="robot")
+    with pytest.raises(ValueError, match="camera_depths"):
+        policy.predict_action_chunk(tokens, 2, generator=[seeded(i) for i in range(4)], frame="robot")
+    got = policy.predict_action_chunk({**tokens, "camera_depths": depths}, 2,
+                                      generator=[seeded(i) for i in range(4)], frame="robot")
+    torch.testing.assert_close(got, expected, rtol=0, atol=1e-5)
+    farther = policy.predict_action_chunk({**tokens, "camera_depths": depths + 1.0}, 2,
+                                          generator=[seeded(i) for i in range(4)], frame="robot")
+    assert not torch.allclose(farther, expected)
+    # the condition reads the current frame's depths: changing an older frame leaves them as they were
+    older = dict(inference, obs_images=images.clone())
+    older["obs_images"][:, 0] += 1.0
+    torch.testing.assert_close(policy.camera_depths(older["obs_images"][:, -1]), depths)
+    with pytest.raises(ValueError, match="reads no camera depths"):
+        tiny_policy().camera_depths(current)
+    with pytest.raises(ValueError, match="model.depth_sensor.*relative"):
+        tiny_policy(depth_sensor=path, inputs=dict(condition="absolute"))
+    from flona.errors import CheckpointError
+    with pytest.raises(CheckpointError, match="floor-plan depths"):
+        tiny_policy(depth_sensor=_depth_sensor(tmp_path, depth_map="floor_plan"), inputs=relative)
+    with pytest.raises(CheckpointError, match="reads 64 px frames"):
+        tiny_policy(depth_sensor=_depth_sensor(tmp_path, image_size=64), inputs=relative)
+    with pytest.raises(CheckpointError, match="model.depth_sensor"):
+        tiny_policy(depth_sensor=str(tmp_path / "missing.ckpt"), inputs=relative)
+
+
 def test_normalizer_rejects_bad_input():
     with pytest.raises(ValueError, match="high > low"):
         ActionNormalizer(low=[1, 1], high=[0, 2])

@@ -96,3 +96,5 @@ ema:
   max_decay: 0.9999
 val_num_samples: 1       # diffusion samples averaged per validation chunk (the code averages 30 at inference)
 val_seed: 0              # validation noise is seeded, so val numbers are deterministic
+depth_sensor: null       # an obstacle_depth run's checkpoint: its column depths of the current frame (frozen) join
+#                          the relative condition, in training and rollouts alike (null: none)

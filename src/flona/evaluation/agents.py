@@ -285,7 +285,8 @@ class FloDiffAgent:
 
     def batch(self, observations: list[Observation]) -> dict[str, torch.Tensor]:
         """The policy's inputs for ``observations``: ``obs_tokens`` (n, C+1, d_model) and, unless the policy
-        masks the floor plan, ``plan_token`` (n, d_model) on the policy's device; the other keys of
+        masks the floor plan, ``plan_token`` (n, d_model) and, with a depth sensor, ``camera_depths`` (n, K)
+        on the policy's device; the other keys of
         ``flona.data.inputs`` but the images on the CPU. Encodes the new frames (and keeps their tokens)."""
         obs_tokens, current = self._frame_tokens(observations)
         rows = [self.inputs.without_frames(o.scene, o.floor_plan, o.map_frame, o.position, o.yaw, o.goal,
@@ -299,6 +300,8 @@ class FloDiffAgent:
         elif source == "rgb_and_plan":
             plans = np.stack([r["floor_plan"] for r in rows])
             out["plan_token"] = self._batched(self.policy.encode_floor_plan, plans, current)
+        if getattr(self.policy, "sensor_columns", 0):  # the depth sensor reads the current frames, as in training
+            out["camera_depths"] = self._batched(self.policy.camera_depths, current)
         return out
 
     def plan(self, observations: list[Observation]) -> list[np.ndarray]:

@@ -8,6 +8,9 @@ Batch contract (B = batch, C = context_size, S = image_size, H = horizon, R = ro
   waypoints (B, H, 2) robot-frame metres (training / validation); distance (B,) label units (frames);
   obstacle_depths (B, N) metres to the nearest obstacle along each of the current frame's N columns, capped at
   the sensor's range (training / validation, with the obstacle head: ``model.heads.obstacle_columns``).
+With a depth sensor (``model.depth_sensor``) the policy reads the current frame's column depths itself from
+obs_images; with tokens instead of images it takes them as
+  camera_depths (B, K) metres from ``camera_depths`` on the current frames (K = the sensor's columns).
 Inference (``predict_action_chunk``) also takes the images' encodings instead of the images, so that a
 closed loop encodes each frame once while it stays in the context window and the floor plan once per scene:
   obs_tokens (B, C+1, d_model) from ``encode_frames`` (in place of obs_images);
@@ -21,13 +24,14 @@ import torch
 
 
 def batch_shapes(b: int, context_size: int, image_size: int, horizon: int, d_model: int,
-                 route_points: int, obstacle_columns: int = 0) -> dict[str, tuple[int, ...]]:
+                 route_points: int, obstacle_columns: int = 0, sensor_columns: int = 0) -> dict[str, tuple[int, ...]]:
     """The shape of every key a policy may read, for a batch of ``b``."""
     s, t = image_size, context_size + 1
     return {"obs_images": (b, t, 3, s, s), "floor_plan": (b, 3, s, s), "obs_tokens": (b, t, d_model),
             "plan_token": (b, d_model), "position": (b, 2), "yaw": (b,), "heading_point": (b, 2),
             "goal": (b, 2), "waypoints": (b, horizon, 2), "distance": (b,), "goal_vector": (b, 3),
-            "route": (b, route_points, 2), "obstacle_depths": (b, obstacle_columns)}
+            "route": (b, route_points, 2), "obstacle_depths": (b, obstacle_columns),
+            "camera_depths": (b, sensor_columns)}
 
 
 def checked_batch(batch: dict, keys: list[str], shapes: dict[str, tuple[int, ...]]) -> dict[str, torch.Tensor]:

@@ -6,6 +6,10 @@ Conditioning (``inputs.condition``): ``absolute`` (the paper) puts [position, go
 Variants: ``naive`` predicts its pose with f_p and conditions on that prediction (absolute only); ``loc``
 conditions on the given pose; ``loc_diff`` masks everything that comes from the floor plan (its token and
 the route cue).
+Camera depths (``depth_sensor``, a ``+experiment=obstacle_depth`` checkpoint, relative only): the frozen sensor
+reads the current frame's distance to the nearest obstacle per image column, and those distances join the
+relative condition, in training and rollouts alike (``camera_depths``), so the denoiser sees what the camera
+shows of the furniture as plainly as it sees the route.
 Action prior (``action_prior``, ``policies.priors``): none (the paper) denoises the waypoints themselves;
 ``goal`` / ``route`` denoise their residual to the straight line to the goal / to the floor-plan route cue.
 Validation ADE/FDE compare the sampled chunk with the expert waypoints in the robot frame, i.e. the
@@ -60,7 +64,7 @@ class FloDiffPolicy(L.LightningModule):
                  heads: dict | None = None, normalizer: dict | None = None, diffusion: dict | None = None,
                  loss_weights: dict | None = None, optimizer: dict | None = None, lr_scheduler: dict | None = None,
                  ema: dict | None = None, inputs: dict | None = None, action_prior: str = "none",
-                 val_num_samples: int = 1, val_seed: int = 0):
+                 val_num_samples: int = 1, val_seed: int = 0, depth_sensor: str | None = None):
         super().__init__()
         hparams = {k: _plain(v) for k, v in locals().items() if k not in ("self", "__class__")}
         self.save_hyperparameters(hparams)
@@ -102,6 +106,7 @@ class FloDiffPolicy(L.LightningModule):
             raise ValueError(f"model.horizon {horizon} must be divisible by {multiple} (U-Net down_dims)")
 
         self.obstacle_columns = cfg["heads"].obstacle_columns  # > 0: training batches carry obstacle_depths
+        self.depth_sensor = self._load_depth_sensor(depth_sensor)  # frozen, not in self.net: never trained here
         self.net = FloDiffNet(variant, context_size, d_model, floor_plan_input,
                               cfg["encoder"], cfg["fusion"], cfg["unet"], cfg["heads"], self.relative_features)
         self.ema_net = copy.deepcopy(self.net).requires_grad_(False) if self.ema_cfg.enabled else None
@@ -117,6 +122,42 @@ class FloDiffPolicy(L.LightningModule):
         settings in errors. The scheduler's timesteps are computed here, once."""
         self.diffusion_cfg = self.diffusion.set_sampler(inference, num_inference_steps, keys)
 
+    def _load_depth_sensor(self, path: str | None):
+        """The obstacle sensor whose column depths join the condition (``depth_sensor``), or None."""
+        if path is None:
+            return None
+        from flona.errors import CheckpointError
+        from flona.localization.checkpoint import load_localizer
+
+        if self.inputs_cfg.condition != "relative":
+            raise ValueError("model.depth_sensor: the camera depths join the relative condition; use "
+                             "model.inputs.condition=relative")
+        trained = load_localizer(path, "cpu", "model.depth_sensor")
+        if trained.depth_map != "traversability":
+            raise CheckpointError(f"model.depth_sensor={path}: a localizer trained on floor-plan depths sees no "
+                                  "furniture; train the obstacle sensor with +experiment=obstacle_depth")
+        if (trained.image_size or self.image_size) != self.image_size:
+            raise CheckpointError(f"model.depth_sensor={path} reads {trained.image_size} px frames, the policy's "
+                                  f"are {self.image_size} px (data.image_size)")
+        return trained.model.requires_grad_(False)
+
+    @property
+    def sensor_columns(self) -> int:
+        """How many column depths the condition holds (0: no depth sensor)."""
+        return 0 if self.depth_sensor is None else int(self.depth_sensor.hparams.num_columns)
+
+    def camera_depths(self, frames: torch.Tensor) -> torch.Tensor:
+        """(N, 3, S, S) normalised current frames -> (N, sensor_columns) metres to the nearest obstacle per
+        column, as the frozen ``depth_sensor`` reads them (the expectation of its bins)."""
+        if self.depth_sensor is None:
+            raise ValueError("this policy reads no camera depths (trained with model.depth_sensor=null)")
+        return self.depth_sensor.column_depths_eval(self._checked_frames(frames)).float()
+
+    def _depth_features(self, depths: torch.Tensor) -> torch.Tensor:
+        """(B, N) metres -> (B, N) in [0, 1]: capped at the sightings' range (farther is free)."""
+        cap = self.inputs_cfg.seen_range
+        return depths.clamp(0.0, cap) / cap
+
     @property
     def sample_scheduler(self):
         """The reverse process's scheduler (its ``timesteps`` are the denoising steps of a sample)."""
@@ -128,7 +169,7 @@ class FloDiffPolicy(L.LightningModule):
         """The ``keys`` of ``batch`` as float32, after checking their shapes and values (``policies.batch``)."""
         b = batch[keys[0]].shape[0] if keys[0] in batch else 0
         shapes = batch_shapes(b, self.context_size, self.image_size, self.horizon, self.hparams.d_model,
-                              self.inputs_cfg.route_points, self.obstacle_columns)
+                              self.inputs_cfg.route_points, self.obstacle_columns, self.sensor_columns)
         return checked_batch(batch, keys, shapes)
 
     @property
@@ -140,11 +181,12 @@ class FloDiffPolicy(L.LightningModule):
 
     @property
     def relative_features(self) -> int:
-        """Width of the relative condition (0: absolute): the goal vector and, unless masked, the route."""
+        """Width of the relative condition (0: absolute): the goal vector, unless masked the route, and the
+        camera depths with a depth sensor."""
         c = self.inputs_cfg
         if c.condition != "relative":
             return 0
-        return 3 + (2 * c.route_points if self.uses_route_cue else 0)
+        return 3 + (2 * c.route_points if self.uses_route_cue else 0) + self.sensor_columns
 
     @property
     def plan_token_source(self) -> str | None:
@@ -169,8 +211,10 @@ class FloDiffPolicy(L.LightningModule):
             keys += ["position", "yaw", "heading_point"]
         if self.relative_features:
             keys.append("goal_vector")
-        if self.relative_features > 3:
+        if self.uses_route_cue and self.relative_features:
             keys.append("route")
+        if self.sensor_columns and tokens:
+            keys.append("camera_depths")
         if training:
             keys += ["waypoints", "distance"] + (["obstacle_depths"] if self.obstacle_columns else [])
         return keys
@@ -185,7 +229,12 @@ class FloDiffPolicy(L.LightningModule):
             current = batch["obs_images"][:, -1] if self.plan_token_source == "rgb_and_plan" else None
             plan_token = net.encode_floor_plan(batch["floor_plan"], current)
         if self.relative_features:
-            parts = [batch["goal_vector"]] + ([batch["route"].flatten(1)] if self.relative_features > 3 else [])
+            parts = [batch["goal_vector"]] + ([batch["route"].flatten(1)] if "route" in batch else [])
+            if self.sensor_columns:
+                depths = batch.get("camera_depths")
+                if depths is None:
+                    depths = self.camera_depths(batch["obs_images"][:, -1])
+                parts.append(self._depth_features(depths))
             return net.encode(tokens, plan_token, None, None, torch.cat(parts, dim=1))
         given_pose = None
         if self.variant != "naive":
