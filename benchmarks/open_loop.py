@@ -1,6 +1,7 @@
 """Open loop on the validation scenes' off-path starts: the policy's chunks and the route cue against the expert.
 
     python benchmarks/open_loop.py --run outputs/train/<run> [--root DATA_ROOT] [--episodes 256] [--samples 2]
+                                   [--frames own|swapped]
 
 The off-path episodes of a generated world start beside the expert path (displaced, turned) or on the
 floor-plan route shortly before furniture blocks it (worlds.md); from there the expert goes back or round.
@@ -8,7 +9,9 @@ Each sample is such an episode's first frame with its own goal, as training draw
 (metres) of the policy's chunk (``--samples`` averaged) and of the route cue stepped at 0.045 m (a zero
 residual: planning on the floor plan), and the share of samples where the policy is nearer the expert, over
 all samples and split by whether the expert ends more than 0.3 m from the route cue (the expert leaves the
-route: avoidance). A policy that reads what the plan leaves out is nearer the expert there.
+route: avoidance). A policy that reads what the plan leaves out is nearer the expert there. ``--frames swapped``
+gives each sample the camera frames of another start (the next one in its batch of 16) and keeps the rest of
+its inputs: where the errors do not change, the policy does not read its frames.
 """
 
 from __future__ import annotations
@@ -40,12 +43,15 @@ def off_path_starts(run: Path, root: str | None, episodes: int, seed: int = 0) -
     return sampler, starts[:episodes]
 
 
-def errors(policy: FloDiffPolicy, sampler: SegmentSampler, starts: list, samples: int, batch: int = 16) -> np.ndarray:
+def errors(policy: FloDiffPolicy, sampler: SegmentSampler, starts: list, samples: int, batch: int = 16,
+           swap_frames: bool = False) -> np.ndarray:
     """(N, 4): policy ADE, route ADE, policy FDE, route FDE in metres."""
     rows = []
     for i in range(0, len(starts), batch):
         b = default_collate([sampler.sample(s, k, 0, int(sampler.recovery[(s, k)]["frames_to_goal"]) - 1)
                              for s, k in starts[i:i + batch]])
+        if swap_frames:
+            b["obs_images"] = b["obs_images"].roll(1, dims=0)
         chunk = policy.predict_action_chunk(b, num_samples=samples, generator=torch.Generator().manual_seed(i),
                                             frame="robot")
         route = policy.prior({k: v.float() if torch.is_tensor(v) else v for k, v in b.items()})
@@ -61,13 +67,18 @@ def main() -> None:
     parser.add_argument("--root", help="dataset root (default: the run's data.root)")
     parser.add_argument("--episodes", type=int, default=256)
     parser.add_argument("--samples", type=int, default=2, help="diffusion samples averaged per chunk (rollouts: 2)")
+    parser.add_argument("--frames", choices=["own", "swapped"], default="own",
+                        help="swapped: each start gets another start's camera frames")
     args = parser.parse_args()
     policy = FloDiffPolicy.load_from_checkpoint(args.run / "checkpoints" / "last.ckpt", map_location="cpu").eval()
     if policy.action_prior != "route":
         raise SystemExit("the run's policy has no route cue (model.action_prior != route): nothing to compare with")
     sampler, starts = off_path_starts(args.run, args.root, args.episodes)
-    e = errors(policy, sampler, starts, args.samples)
-    print(f"{args.run}: {len(e)} off-path starts of the validation scenes, {args.samples} samples averaged")
+    if args.frames == "swapped" and len(starts) < 2:
+        raise SystemExit("--frames swapped needs at least 2 starts")
+    e = errors(policy, sampler, starts, args.samples, swap_frames=args.frames == "swapped")
+    print(f"{args.run}: {len(e)} off-path starts of the validation scenes, {args.samples} samples averaged, "
+          f"{args.frames} frames")
     print("| samples | n | policy ADE / FDE m | route cue ADE / FDE m | policy nearer % |\n|---|---|---|---|---|")
     for name, m in (("all", np.ones(len(e), bool)), ("expert leaves the route (> 0.3 m at the end)", e[:, 3] > 0.3),
                     ("expert stays near the route", e[:, 3] <= 0.3)):

@@ -7,7 +7,8 @@
 The model is the default Loc-FloDiff (``+experiment=loc_gt``, randomly initialised: the cost does not
 depend on the weights) or the checkpoint ``--ckpt``. One re-plan of B observations, timed by stage:
 
-  frames    the observation encoder psi on the frames it has to encode
+  frames    the observation encoder psi on the frames it has to encode (with ``model.depth_sensor``, e2e
+            also holds the depth sensor on the current frames)
   plan      the floor-plan encoder phi
   fusion    input checks, the fusion transformer and the condition c_t
   unet      the denoising U-Net, every step (B x samples chunks)
@@ -91,6 +92,8 @@ def token_batch(policy, batch: dict) -> dict:
     images = batch["obs_images"]
     out = {k: v for k, v in batch.items() if k not in ("obs_images", "floor_plan")}
     out["obs_tokens"] = policy.encode_frames(images.flatten(0, 1)).view(*images.shape[:2], -1)
+    if policy.sensor_columns:  # model.depth_sensor: the current frames' column depths come with the tokens
+        out["camera_depths"] = policy.camera_depths(images[:, -1])
     if policy.plan_token_source is not None:
         current = images[:, -1] if policy.plan_token_source == "rgb_and_plan" else None
         out["plan_token"] = policy.encode_floor_plan(batch["floor_plan"], current)
@@ -162,6 +165,8 @@ def end_to_end(policy, batch: dict, tokens: dict, mode: str, samples: int, repea
         if mode == "images":
             return policy.predict_action_chunk(batch, samples, generator=generators, frame="robot")
         policy.encode_frames(new_frames(batch, mode))
+        if policy.sensor_columns:
+            policy.camera_depths(batch["obs_images"][:, -1])
         if plan_encoded(policy, mode):
             encode_plan(policy, batch)
         return policy.predict_action_chunk(tokens, samples, generator=generators, frame="robot")
