@@ -32,6 +32,7 @@ from flona.data.inputs import InputConfig
 from flona.lr_schedules import check_lr_schedule, with_lr_schedule
 from flona.networks.modes import evaluation_mode
 from flona.policies.batch import batch_shapes, checked_batch
+from flona.policies.depth_sensor import depth_features, load_depth_sensor
 from flona.policies.ema import update_ema
 from flona.policies.network import Encoded, FloDiffNet
 from flona.policies.normalizer import ActionNormalizer
@@ -106,7 +107,9 @@ class FloDiffPolicy(L.LightningModule):
             raise ValueError(f"model.horizon {horizon} must be divisible by {multiple} (U-Net down_dims)")
 
         self.obstacle_columns = cfg["heads"].obstacle_columns  # > 0: training batches carry obstacle_depths
-        self.depth_sensor = self._load_depth_sensor(depth_sensor)  # frozen, not in self.net: never trained here
+        # frozen, not in self.net: never trained here
+        self.depth_sensor = (None if depth_sensor is None else
+                             load_depth_sensor(depth_sensor, image_size, self.inputs_cfg.condition))
         self.net = FloDiffNet(variant, context_size, d_model, floor_plan_input,
                               cfg["encoder"], cfg["fusion"], cfg["unet"], cfg["heads"], self.relative_features)
         self.ema_net = copy.deepcopy(self.net).requires_grad_(False) if self.ema_cfg.enabled else None
@@ -122,25 +125,6 @@ class FloDiffPolicy(L.LightningModule):
         settings in errors. The scheduler's timesteps are computed here, once."""
         self.diffusion_cfg = self.diffusion.set_sampler(inference, num_inference_steps, keys)
 
-    def _load_depth_sensor(self, path: str | None):
-        """The obstacle sensor whose column depths join the condition (``depth_sensor``), or None."""
-        if path is None:
-            return None
-        from flona.errors import CheckpointError
-        from flona.localization.checkpoint import load_localizer
-
-        if self.inputs_cfg.condition != "relative":
-            raise ValueError("model.depth_sensor: the camera depths join the relative condition; use "
-                             "model.inputs.condition=relative")
-        trained = load_localizer(path, "cpu", "model.depth_sensor")
-        if trained.depth_map != "traversability":
-            raise CheckpointError(f"model.depth_sensor={path}: a localizer trained on floor-plan depths sees no "
-                                  "furniture; train the obstacle sensor with +experiment=obstacle_depth")
-        if (trained.image_size or self.image_size) != self.image_size:
-            raise CheckpointError(f"model.depth_sensor={path} reads {trained.image_size} px frames, the policy's "
-                                  f"are {self.image_size} px (data.image_size)")
-        return trained.model.requires_grad_(False)
-
     @property
     def sensor_columns(self) -> int:
         """How many column depths the condition holds (0: no depth sensor)."""
@@ -152,11 +136,6 @@ class FloDiffPolicy(L.LightningModule):
         if self.depth_sensor is None:
             raise ValueError("this policy reads no camera depths (trained with model.depth_sensor=null)")
         return self.depth_sensor.column_depths_eval(self._checked_frames(frames)).float()
-
-    def _depth_features(self, depths: torch.Tensor) -> torch.Tensor:
-        """(B, N) metres -> (B, N) in [0, 1]: capped at the sightings' range (farther is free)."""
-        cap = self.inputs_cfg.seen_range
-        return depths.clamp(0.0, cap) / cap
 
     @property
     def sample_scheduler(self):
@@ -234,7 +213,7 @@ class FloDiffPolicy(L.LightningModule):
                 depths = batch.get("camera_depths")
                 if depths is None:
                     depths = self.camera_depths(batch["obs_images"][:, -1])
-                parts.append(self._depth_features(depths))
+                parts.append(depth_features(depths, self.inputs_cfg.seen_range))
             return net.encode(tokens, plan_token, None, None, torch.cat(parts, dim=1))
         given_pose = None
         if self.variant != "naive":
