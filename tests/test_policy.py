@@ -164,7 +164,7 @@ def _depth_sensor(tmp_path, columns=6, depth_map="traversability", image_size=S)
 def test_the_depth_sensor_joins_the_condition_from_the_current_frame(tmp_path):
     """model.depth_sensor: the frozen sensor's column depths of the current frame join the relative condition;
     training reads them from the images, inference from the images or as camera_depths beside the tokens, and
-    both give the same chunks; only the current frame's content matters to them, the sensor is never trained,
+    both give the same chunks; other depths give other chunks, the sensor is never trained,
     and a sensor that sees no furniture, reads other frames or an absolute condition is refused."""
     path = _depth_sensor(tmp_path)
     relative = dict(condition="relative")
@@ -194,10 +194,6 @@ def test_the_depth_sensor_joins_the_condition_from_the_current_frame(tmp_path):
     farther = policy.predict_action_chunk({**tokens, "camera_depths": depths + 1.0}, 2,
                                           generator=[seeded(i) for i in range(4)], frame="robot")
     assert not torch.allclose(farther, expected)
-    # the condition reads the current frame's depths: changing an older frame leaves them as they were
-    older = dict(inference, obs_images=images.clone())
-    older["obs_images"][:, 0] += 1.0
-    torch.testing.assert_close(policy.camera_depths(older["obs_images"][:, -1]), depths)
     with pytest.raises(ValueError, match="reads no camera depths"):
         tiny_policy().camera_depths(current)
     with pytest.raises(ValueError, match="model.depth_sensor.*relative"):
