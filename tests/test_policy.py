@@ -477,7 +477,7 @@ def test_model_configs_compose_and_instantiate(name, variant):
     policy = instantiate(cfg.model)
     assert isinstance(policy, FloDiffPolicy) and policy.variant == variant
     assert policy.hparams["loss_weights"] == {"diffusion": 1.0, "distance": 0.001, "pose": 0.005, "obstacle": 0.1,
-                                             "deviation": 0.0}
+                                             "deviation": 0.0, "residual": 1.0}
     loss, _ = policy(make_batch(2) | {"waypoints": torch.zeros(2, 32, 2)})
     assert torch.isfinite(loss)
 

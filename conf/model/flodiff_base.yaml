@@ -42,6 +42,8 @@ heads:
   #                        capped at inputs.seen_range + plan_margin); psi learns what the floor plan leaves out
   obstacle_input: token  # token: an MLP (obstacle_hidden) on the frame's token | features: one attention query per
   obstacle_feature_index: -2  # column over psi's feature stage of this index (-2: stride 16), as the localizer reads
+  residual: false        # true: a regression head predicts the mean of the chunk (normalised residual to the prior)
+  residual_hidden: [256, 256]  # from c_t, trained on its squared error; the diffusion denoises what the expert adds
 normalizer:              # robot-frame waypoints / spacing -> per-step deltas -> [-1, 1] from [low, high]
   spacing: 0.045
   low: [-2.5, -4.0]      # the authors' range (used when fit is false)
@@ -80,6 +82,7 @@ loss_weights:
   obstacle: 0.1          # the obstacle head's L1 (metres), with heads.obstacle_columns > 0
   deviation: 0.0         # a sample's diffusion loss weighs 1 + this x its expert's largest distance (metres) from
   #                        the prior (the route cue), so that the few samples that go round furniture count more
+  residual: 1.0          # the residual head's squared error (normalised chunk), with heads.residual
 optimizer:
   lr: 3.0e-4             # paper: 1e-4
   weight_decay: 0.01

@@ -104,10 +104,11 @@ class SegmentSampler:
             self._obstacles[scene] = (self.ds.trav_map(scene), float(meta.get("camera", {}).get("fov", 45.0)))
         return self._obstacles[scene]
 
-    def obstacle_depths(self, scene: str, k: int, t: int) -> np.ndarray:
+    def obstacle_depths(self, scene: str, k: int, t: int, fov: float | None = None) -> np.ndarray:
         """(obstacle_columns,) float32 metres from frame t's true pose to the nearest obstacle along each column
-        ray (left to right), capped at the sensor's range."""
-        trav, fov = self.scene_obstacles(scene)
+        ray (left to right) over ``fov`` degrees (None: the camera's), capped at the sensor's range."""
+        trav, camera_fov = self.scene_obstacles(scene)
+        fov = camera_fov if fov is None else fov
         traj = self.trajectory(scene, k)
         pose = np.array([*traj[t, :2], trajectory_yaws(traj[t:t + 1])[0]])
         _, frame = self.scene_map(scene)

@@ -111,7 +111,8 @@ class FloDiffPolicy(L.LightningModule):
         self.depth_sensor = (None if depth_sensor is None else
                              load_depth_sensor(depth_sensor, image_size, self.inputs_cfg.condition))
         self.net = FloDiffNet(variant, context_size, d_model, floor_plan_input,
-                              cfg["encoder"], cfg["fusion"], cfg["unet"], cfg["heads"], self.relative_features)
+                              cfg["encoder"], cfg["fusion"], cfg["unet"], cfg["heads"], self.relative_features,
+                              horizon)
         self.ema_net = copy.deepcopy(self.net).requires_grad_(False) if self.ema_cfg.enabled else None
         n = self.normalizer_cfg
         self.normalizer = ActionNormalizer(n.spacing, n.low, n.high)
@@ -260,8 +261,10 @@ class FloDiffPolicy(L.LightningModule):
             noise = torch.randn(actions.shape, generator=generator).to(actions)
             steps = torch.randint(0, self.diffusion_cfg.num_train_timesteps, (b,), generator=generator)
             steps = steps.to(actions.device)
-        noisy = self.diffusion.noise.add_noise(actions, noise, steps)
         w = self.weights
+        mean = net.chunk_mean(enc.cond)  # (B, H, 2) normalised, or None
+        target = actions if mean is None else actions - mean.detach()  # the head's error is its own loss's
+        noisy = self.diffusion.noise.add_noise(target, noise, steps)
         per_sample = F.mse_loss(net.unet(noisy, steps, enc.cond), noise, reduction="none").mean(dim=(1, 2))  # (B,)
         diffusion = per_sample.mean()
         weighted = diffusion
@@ -274,6 +277,10 @@ class FloDiffPolicy(L.LightningModule):
         info = {"diffusion_loss": diffusion.detach(), "distance_loss": distance.detach(),
                 "clamped_share": self.normalizer.clamped_share(actions).detach(),
                 "distance_error": (predicted_distance - batch["distance"]).abs().mean().detach()}
+        if mean is not None:
+            residual = F.mse_loss(mean, actions)
+            loss = loss + w.residual * residual
+            info["residual_loss"] = residual.detach()
         if net.obstacle_head is not None:
             predicted = net.obstacle_depths(batch["obs_images"][:, -1], enc.tokens[:, -1])
             obstacle = (predicted - batch["obstacle_depths"]).abs().mean()
@@ -332,8 +339,12 @@ class FloDiffPolicy(L.LightningModule):
                       "ahead_": straight_ahead_reference(expert.shape[0], self.horizon, spacing, expert)}
         if "route" in batch:  # following the floor-plan route: what planning on the floor plan does
             references["route_"] = prior if self.action_prior == "route" else self.route_chunk(batch)
+        mean = net.chunk_mean(enc.cond)
+        if mean is not None:  # the residual head alone, without the diffusion's samples
+            decoded = self.normalizer.decode(mean)
+            references["head_"] = decoded if prior is None else decoded + prior
         metrics = {k: info[k] for k in ("diffusion_loss", "distance_error", "clamped_share")}
-        metrics.update({k: info[k] for k in ("pose_error", "obstacle_l1") if k in info})
+        metrics.update({k: info[k] for k in ("pose_error", "obstacle_l1", "residual_loss") if k in info})
         for name, pred in references.items():
             error = (pred - expert).norm(dim=-1)  # (B, H) metres
             metrics[f"{name}ade"], metrics[f"{name}fde"] = error.mean(), error[:, -1].mean()
@@ -361,6 +372,9 @@ class FloDiffPolicy(L.LightningModule):
         x = self.diffusion.sample(net.unet, enc.cond, num_samples, self.horizon, generator)
         counts = torch.stack([torch.tensor(float(x.numel()), device=x.device), (x.abs() >= 1.0 - 1e-6).sum().float()])
         self._sampling_counts = counts if self._sampling_counts is None else self._sampling_counts + counts
+        mean = net.chunk_mean(enc.cond)
+        if mean is not None:
+            x = x + mean.repeat_interleave(num_samples, dim=0)
         chunk = self.normalizer.decode(x).view(enc.cond.shape[0], num_samples, self.horizon, 2)
         return chunk if prior is None else chunk + prior[:, None]
 

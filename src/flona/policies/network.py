@@ -27,7 +27,7 @@ class FloDiffNet(nn.Module):
 
     def __init__(self, variant: str, context_size: int, d_model: int, floor_plan_input: str,
                  encoder: EncoderConfig, fusion: FusionConfig, unet: UNetConfig, heads: HeadsConfig,
-                 relative_features: int = 0):
+                 relative_features: int = 0, horizon: int = 32):
         super().__init__()
         enc = dataclasses.asdict(encoder)
         self.obs_encoder = ObservationEncoder(d_model=d_model, **enc)
@@ -42,6 +42,8 @@ class FloDiffNet(nn.Module):
         self.unet = ConditionalUnet1D(action_dim=2, cond_dim=d_model, **dataclasses.asdict(unet))
         self.distance_head = MLPHead(d_model, 1, heads.distance_hidden)
         self.pose_head = MLPHead(d_model, 4, heads.pose_hidden) if variant == "naive" else None
+        # a direct regression signal: the denoiser's condition must tell where the chunk goes, not only its spread
+        self.residual_head = MLPHead(d_model, horizon * 2, heads.residual_hidden) if heads.residual else None
         # an auxiliary task for psi: the current frame must tell how far each column's obstacle is
         self.obstacle_input, self.obstacle_feature_index = heads.obstacle_input, heads.obstacle_feature_index
         self.obstacle_head = None
@@ -55,6 +57,12 @@ class FloDiffNet(nn.Module):
             channels = self.obs_encoder.encoder.feature_channels(heads.obstacle_feature_index)
             self.obstacle_head = ColumnDistanceHead(channels, heads.obstacle_columns)
         self.detach_pose = heads.detach_pose
+
+    def chunk_mean(self, cond: torch.Tensor) -> torch.Tensor | None:
+        """The residual head: (B, d_model) c_t -> (B, H, 2) normalised chunk mean; None without the head."""
+        if self.residual_head is None:
+            return None
+        return self.residual_head(cond).view(cond.shape[0], -1, 2)
 
     def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
         """psi on single frames: (N, 3, S, S) normalised frames -> (N, d_model) tokens (each frame alone)."""

@@ -47,6 +47,9 @@ class HeadsConfig:
     obstacle_input: str = "token"  # token: the frame's token through an MLP | features: one attention query per
     #                                column over psi's feature stage obstacle_feature_index (the localizer's readout)
     obstacle_feature_index: int = -2  # timm feature stage (-2: stride 16)
+    residual: bool = False       # a regression head predicts the mean of the normalised chunk from c_t (trained on
+    #                              its squared error); the diffusion then denoises only what the expert adds to it
+    residual_hidden: tuple[int, ...] = (256, 256)
 
     def __post_init__(self):
         if not isinstance(self.obstacle_columns, int) or self.obstacle_columns < 0:
@@ -98,10 +101,13 @@ class LossWeights:
     obstacle: float = 0.1        # the obstacle head's L1 (metres), with model.heads.obstacle_columns > 0
     deviation: float = 0.0       # each sample's diffusion loss weighs 1 + this x the largest distance (metres) of its
     #                              expert chunk from the prior (the route cue: avoidance samples count more); 0: plain mean
+    residual: float = 1.0        # the residual head's squared error (normalised chunk), with model.heads.residual
 
     def __post_init__(self):
         if not math.isfinite(self.deviation) or self.deviation < 0:
             raise ValueError(f"model.loss_weights.deviation must be a finite number >= 0, got {self.deviation}")
+        if not math.isfinite(self.residual) or self.residual < 0:
+            raise ValueError(f"model.loss_weights.residual must be a finite number >= 0, got {self.residual}")
         if not math.isfinite(self.obstacle) or self.obstacle < 0:
             raise ValueError(f"model.loss_weights.obstacle must be a finite number >= 0, got {self.obstacle}")
 
