@@ -1,6 +1,6 @@
 """Can the expert's way round furniture be read from what the camera could see? A regression probe.
 
-    python benchmarks/deviation_probe.py [--root data/small] [--samples 20000] [--columns 40] [--epochs 80]
+    python benchmarks/deviation_probe.py [--root data/small] [--samples 20000] [--columns 40] [--fov DEG]
 
 Draws training samples as training does (the train scenes, the default data config's off-path share and start
 probability; inputs and labels only, no frames) and fits small MLPs (MSE, deterministic) to the residual of the
@@ -8,8 +8,8 @@ expert chunk to the route cue, from
   - route: the goal vector and the route cue;
   - route + depths: the same and a perfect sensor's column depths of the current frame (rays on the traversability
     map, furniture included, over the camera's field of view, capped at inputs.seen_range + plan_margin).
-Scored on the validation scenes' off-path starts exactly as benchmarks/open_loop.py scores policies (ADE / FDE,
-split by whether the expert leaves the route). Where the probe with depths is nearer the expert than the route
+Scored on validation samples drawn as training draws them, and on the validation scenes' off-path starts as
+benchmarks/open_loop.py scores policies (ADE / FDE, split by whether the expert leaves the route). Where the probe with depths is nearer the expert than the route
 cue, the departure is learnable from one frame's depths and a policy that fails there fails to learn it; where
 it is not, the labels (when and which way the expert turns), not the learner, are what to change.
 """
@@ -84,38 +84,49 @@ def fit(x: np.ndarray, y: np.ndarray, epochs: int, seed: int = 0) -> nn.Module:
     return lambda v: net((torch.as_tensor(v) - mx) / sx).detach().view(len(v), *y.shape[1:]).numpy()
 
 
+def table(title: str, val: list[np.ndarray], predicted: dict[str, np.ndarray]) -> None:
+    """ADE / FDE (metres) of each predictor on ``val``, over all samples and split by whether the expert leaves
+    the route (ends more than 0.3 m from the cue)."""
+    cue_fde = np.linalg.norm(val[2][:, -1], axis=-1)
+    subsets = (("all", np.ones(len(cue_fde), bool)), ("expert leaves the route", cue_fde > 0.3),
+               ("expert stays near it", cue_fde <= 0.3))
+    print(f"\n{title}\n| predictor | " + " | ".join(f"{n} (n = {m.sum()}) ADE / FDE m" for n, m in subsets) + " |")
+    print("|---|" + "---|" * len(subsets))
+    for name, p in predicted.items():
+        e = np.linalg.norm(p - val[2], axis=-1)  # (N, H) metres from the expert
+        print(f"| {name} | " + " | ".join(f"{e[m].mean():.3f} / {e[m, -1].mean():.3f}" for _, m in subsets) + " |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", help="dataset root (default: the default config's data.root)")
     parser.add_argument("--samples", type=int, default=20000, help="training samples drawn")
+    parser.add_argument("--val-samples", type=int, default=4000, help="validation samples drawn as training draws")
     parser.add_argument("--columns", type=int, default=40, help="depth columns over the camera's field of view")
     parser.add_argument("--fov", type=float, help="degrees the depth columns span (default: the camera's)")
-    parser.add_argument("--epochs", type=int, default=80)
+    parser.add_argument("--epochs", type=int, default=10, help="passes over the training samples (30: no better)")
     parser.add_argument("--episodes", type=int, default=256, help="validation off-path starts (as open_loop.py)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     dm = data_module(args.root, args.columns)
     sampler = SegmentSampler(dm.dataset, dm.cfg)
     train = training_set(sampler, sampler.episodes(dm.train_split), args.samples, dm.cfg.recovery_share, args.fov)
+    drawn = training_set(sampler, sampler.episodes(dm.val_split), args.val_samples, dm.cfg.recovery_share, args.fov,
+                         seed=1)
     starts = [e for e in sampler.episodes(dm.val_split) if e in sampler.recovery]
     np.random.default_rng(0).shuffle(starts)  # the same starts as open_loop.py
     starts = starts[:args.episodes]
-    val = [np.stack(c) for c in zip(*[features(sampler, s, k, 0, int(sampler.recovery[(s, k)]["frames_to_goal"]) - 1,
-                                               args.fov) for s, k in starts])]
+    off_path = [np.stack(c) for c in zip(*[features(sampler, s, k, 0, int(sampler.recovery[(s, k)]["frames_to_goal"])
+                                                    - 1, args.fov) for s, k in starts])]
     inputs = {"route": lambda d: d[0], "route + depths": lambda d: np.concatenate([d[0], d[1]], 1)}
-    predicted = {"route cue (zero residual)": np.zeros_like(val[2])}
-    for name, build in inputs.items():
-        predicted[f"probe: {name}"] = fit(build(train), train[2], args.epochs)(build(val).astype(np.float32))
-    cue_fde = np.linalg.norm(val[2][:, -1], axis=-1)
-    subsets = (("all", np.ones(len(cue_fde), bool)), ("expert leaves the route (> 0.3 m at the end)", cue_fde > 0.3),
-               ("expert stays near the route", cue_fde <= 0.3))
-    print(f"{dm.root}: {len(train[0])} training samples, {len(starts)} validation off-path starts, "
-          f"{args.columns} depth columns over {args.fov or 'the camera'}'s field of view")
-    print("| predictor | " + " | ".join(f"{n} (n = {m.sum()}) ADE / FDE m" for n, m in subsets) + " |")
-    print("|---|" + "---|" * len(subsets))
-    for name, p in predicted.items():
-        e = np.linalg.norm(p - val[2], axis=-1)  # (N, H) metres from the expert
-        print(f"| {name} | " + " | ".join(f"{e[m].mean():.3f} / {e[m, -1].mean():.3f}" for _, m in subsets) + " |")
+    probes = {name: fit(build(train), train[2], args.epochs) for name, build in inputs.items()}
+    print(f"{dm.root}: {len(train[0])} training samples, {args.columns} depth columns over "
+          f"{args.fov or 'the camera'}'s field of view")
+    for title, val in ((f"{len(drawn[0])} validation samples drawn as training draws them", drawn),
+                       (f"{len(starts)} validation off-path starts (benchmarks/open_loop.py's)", off_path)):
+        predicted = {"route cue (zero residual)": np.zeros_like(val[2])}
+        predicted.update({f"probe: {name}": probes[name](inputs[name](val).astype(np.float32)) for name in inputs})
+        table(title, val, predicted)
 
 
 if __name__ == "__main__":

@@ -104,6 +104,39 @@ def test_the_deviation_weight_counts_samples_that_leave_the_prior_more():
             tiny_policy(**kw, loss_weights=dict(deviation=bad))
 
 
+def test_the_residual_head_learns_the_chunk_mean_and_the_samples_are_built_on_it(monkeypatch):
+    """model.heads.residual: the head's squared error joins the loss, training drives the head alone to the expert,
+    and a sampled chunk is the prior + the decoded (head mean + the diffusion's sample)."""
+    kw = dict(inputs=dict(condition="relative"), action_prior="route", heads=dict(residual=True, residual_hidden=[64]),
+              optimizer={"lr": 5e-3}, ema=dict(enabled=False))
+    policy = tiny_policy(**kw)
+    batch = make_batch(4)
+    batch["waypoints"][:2] += torch.linspace(0, 0.4, H)[:, None]  # two chunks leave the route
+
+    def head_error():  # metres between the head's chunk (no diffusion) and the expert
+        with torch.no_grad():
+            prepared = policy._prepare(batch, policy._input_keys(training=True))
+            mean = policy.net.chunk_mean(policy._encode(policy.net, prepared).cond)
+            chunk = policy.normalizer.decode(mean) + policy.prior(prepared)
+        return (chunk - batch["waypoints"]).norm(dim=-1).mean().item()
+
+    _, info = policy(batch, generator=seeded())
+    assert "residual_loss" in info and info["residual_loss"] > 0
+    optimizer, start = policy.configure_optimizers(), head_error()
+    for _ in range(150):
+        loss, _ = policy(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert head_error() < 0.3 * start, (start, head_error())
+    # sampling: a diffusion sample of zeros leaves the head's mean on the prior
+    monkeypatch.setattr(policy.diffusion, "sample", lambda unet, cond, n, h, g: torch.zeros(cond.shape[0] * n, h, 2))
+    chunk = policy.predict_action_chunk(batch, num_samples=2, frame="robot")
+    assert (chunk - batch["waypoints"]).norm(dim=-1).mean().item() == pytest.approx(head_error(), abs=1e-5)
+    with pytest.raises(ValueError, match="model.loss_weights.residual must be a finite number"):
+        tiny_policy(**kw, loss_weights=dict(residual=-1.0))
+
+
 @pytest.mark.parametrize("reads", ["token", "features"])
 def test_the_obstacle_head_reads_the_current_frame_and_adds_its_l1(reads):
     """model.heads.obstacle_columns: an auxiliary head reads each column's obstacle depth from the current
