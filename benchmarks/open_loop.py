@@ -1,7 +1,7 @@
 """Open loop on the validation scenes' off-path starts: the policy's chunks and the route cue against the expert.
 
     python benchmarks/open_loop.py --run outputs/train/<run> [--root DATA_ROOT] [--episodes 256] [--samples 2]
-                                   [--frames own|swapped]
+                                   [--frames own|swapped] [--steps K]
 
 The off-path episodes of a generated world start beside the expert path (displaced, turned) or on the
 floor-plan route shortly before furniture blocks it (worlds.md); from there the expert goes back or round.
@@ -11,7 +11,8 @@ residual: planning on the floor plan), and the share of samples where the policy
 all samples and split by whether the expert ends more than 0.3 m from the route cue (the expert leaves the
 route: avoidance). A policy that reads what the plan leaves out is nearer the expert there. ``--frames swapped``
 gives each sample the camera frames of another start (the next one in its batch of 16) and keeps the rest of
-its inputs: where the errors do not change, the policy does not read its frames.
+its inputs: where the errors do not change, the policy does not read its frames. ``--steps 0`` scores a
+residual-head checkpoint's mean alone (``model.heads.residual``; no denoising).
 """
 
 from __future__ import annotations
@@ -69,16 +70,23 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=2, help="diffusion samples averaged per chunk (rollouts: 2)")
     parser.add_argument("--frames", choices=["own", "swapped"], default="own",
                         help="swapped: each start gets another start's camera frames")
+    parser.add_argument("--steps", type=int, help="denoising steps (default: the checkpoint's; 0: the residual "
+                        "head's mean alone)")
     args = parser.parse_args()
     policy = FloDiffPolicy.load_from_checkpoint(args.run / "checkpoints" / "last.ckpt", map_location="cpu").eval()
+    try:
+        policy.set_sampler(num_inference_steps=args.steps, keys=("--sampler", "--steps"))
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
     if policy.action_prior != "route":
         raise SystemExit("the run's policy has no route cue (model.action_prior != route): nothing to compare with")
     sampler, starts = off_path_starts(args.run, args.root, args.episodes)
     if args.frames == "swapped" and len(starts) < 2:
         raise SystemExit("--frames swapped needs at least 2 starts")
     e = errors(policy, sampler, starts, args.samples, swap_frames=args.frames == "swapped")
+    steps = "the head's mean alone" if not policy.denoise else f"{policy.diffusion_cfg.num_inference_steps} steps"
     print(f"{args.run}: {len(e)} off-path starts of the validation scenes, {args.samples} samples averaged, "
-          f"{args.frames} frames")
+          f"{args.frames} frames, {steps}")
     print("| samples | n | policy ADE / FDE m | route cue ADE / FDE m | policy nearer % |\n|---|---|---|---|---|")
     for name, m in (("all", np.ones(len(e), bool)), ("expert leaves the route (> 0.3 m at the end)", e[:, 3] > 0.3),
                     ("expert stays near the route", e[:, 3] <= 0.3)):

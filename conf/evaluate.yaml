@@ -70,6 +70,7 @@ evaluation:
   diffusion_steps: null   # denoising steps per plan, 1..model.diffusion.num_train_timesteps; null: the checkpoint's
   #                         (model.diffusion.num_inference_steps); k steps cost k/10 of the U-Net work of 10, and
   #                         accuracy (benchmarks/replan_latency.py --accuracy): measure the success rate first
+  #                         0: no denoising, each plan is the residual head's mean (model.heads.residual)
   device: cpu             # cuda for the policy on a GPU
   threads: null           # torch's intra-op CPU threads (null: its default, one per core); the policy's last float
   #                         bits, so the paths, depend on it (the documented evaluations ran with 1)

@@ -133,6 +133,16 @@ def test_the_residual_head_learns_the_chunk_mean_and_the_samples_are_built_on_it
     monkeypatch.setattr(policy.diffusion, "sample", lambda unet, cond, n, h, g: torch.zeros(cond.shape[0] * n, h, 2))
     chunk = policy.predict_action_chunk(batch, num_samples=2, frame="robot")
     assert (chunk - batch["waypoints"]).norm(dim=-1).mean().item() == pytest.approx(head_error(), abs=1e-5)
+    # no denoising (0 steps): the head's mean alone, whatever the diffusion would sample; steps again denoise
+    monkeypatch.undo()
+    policy.set_sampler(num_inference_steps=0)
+    alone = policy.predict_action_chunk(batch, num_samples=2, frame="robot", generator=seeded())
+    assert torch.allclose(alone, chunk, atol=1e-6)
+    policy.set_sampler(num_inference_steps=3)
+    assert not torch.allclose(policy.predict_action_chunk(batch, num_samples=2, frame="robot", generator=seeded()),
+                              chunk, atol=1e-4)
+    with pytest.raises(ValueError, match="needs the residual head"):
+        tiny_policy().set_sampler(num_inference_steps=0)
     with pytest.raises(ValueError, match="model.loss_weights.residual must be a finite number"):
         tiny_policy(**kw, loss_weights=dict(residual=-1.0))
 

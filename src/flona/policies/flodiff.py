@@ -121,12 +121,21 @@ class FloDiffPolicy(FloDiffInference, L.LightningModule):
         self.normalizer = ActionNormalizer(n.spacing, n.low, n.high)
         self.diffusion = Diffusion(self.diffusion_cfg)
         self._sampling_counts = None  # (values sampled, values at the clip's bounds), summed on the device
+        self.denoise = True  # False: a chunk is the residual head's mean alone (set_sampler's 0 steps)
 
     def set_sampler(self, inference: str | None = None, num_inference_steps: int | None = None,
                     keys: tuple[str, str] = ("model.diffusion.inference", "model.diffusion.num_inference_steps")):
         """Sample with ``inference`` (ddpm | ddim) in ``num_inference_steps`` steps from now on (None: keep the
         current one); the weights are the same, only the reverse process changes. ``keys`` name the
-        settings in errors. The scheduler's timesteps are computed here, once."""
+        settings in errors. The scheduler's timesteps are computed here, once. 0 steps: no denoising, every
+        chunk is the residual head's mean (``heads.residual`` only); a later number of steps denoises again."""
+        if num_inference_steps == 0:
+            if self.net.residual_head is None:
+                raise ValueError(f"{keys[1]}=0 (no denoising) needs the residual head's mean: a checkpoint trained "
+                                 "with model.heads.residual=true")
+            self.denoise, num_inference_steps = False, None
+        elif num_inference_steps is not None:
+            self.denoise = True
         self.diffusion_cfg = self.diffusion.set_sampler(inference, num_inference_steps, keys)
 
     @property

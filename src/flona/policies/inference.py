@@ -13,7 +13,7 @@ from flona.policies.priors import rotate
 
 class FloDiffInference:
     """Sampling and encoding for ``FloDiffPolicy``, which holds what these methods read: ``net`` / ``ema_net``,
-    ``diffusion``, ``normalizer``, ``depth_sensor``, ``horizon``, ``image_size``, ``pose_scale`` and the input
+    ``diffusion``, ``denoise``, ``normalizer``, ``depth_sensor``, ``horizon``, ``image_size``, ``pose_scale`` and the input
     preparation (``_prepare``, ``_input_keys``, ``_encode``, ``prior``)."""
 
     _sampling_counts: torch.Tensor | None = None  # (values sampled, values at the clip's bounds), on the device
@@ -34,9 +34,13 @@ class FloDiffInference:
                 generator: torch.Generator | list[torch.Generator] | None, prior: torch.Tensor | None = None):
         """Denoise ``num_samples`` chunks per sample -> (B, num_samples, H, 2) robot-frame metres, added to
         ``prior`` (B, H, 2) robot-frame metres when there is one (``generator``: see ``Diffusion.sample``)."""
-        x = self.diffusion.sample(net.unet, enc.cond, num_samples, self.horizon, generator)
-        counts = torch.stack([torch.tensor(float(x.numel()), device=x.device), (x.abs() >= 1.0 - 1e-6).sum().float()])
-        self._sampling_counts = counts if self._sampling_counts is None else self._sampling_counts + counts
+        if self.denoise:
+            x = self.diffusion.sample(net.unet, enc.cond, num_samples, self.horizon, generator)
+            counts = torch.stack([torch.tensor(float(x.numel()), device=x.device),
+                                  (x.abs() >= 1.0 - 1e-6).sum().float()])
+            self._sampling_counts = counts if self._sampling_counts is None else self._sampling_counts + counts
+        else:  # the residual head's mean alone (set_sampler with 0 steps)
+            x = enc.cond.new_zeros(enc.cond.shape[0] * num_samples, self.horizon, 2)
         mean = net.chunk_mean(enc.cond)
         if mean is not None:
             x = x + mean.repeat_interleave(num_samples, dim=0)
