@@ -120,8 +120,8 @@ def main() -> None:
                                                     - 1, args.fov) for s, k in starts])]
     inputs = {"route": lambda d: d[0], "route + depths": lambda d: np.concatenate([d[0], d[1]], 1)}
     probes = {name: fit(build(train), train[2], args.epochs) for name, build in inputs.items()}
-    print(f"{dm.root}: {len(train[0])} training samples, {args.columns} depth columns over "
-          f"{args.fov or 'the camera'}'s field of view")
+    span = f"{args.fov:g} deg" if args.fov else "the camera's field of view"
+    print(f"{dm.root}: {len(train[0])} training samples, {args.columns} depth columns over {span}")
     for title, val in ((f"{len(drawn[0])} validation samples drawn as training draws them", drawn),
                        (f"{len(starts)} validation off-path starts (benchmarks/open_loop.py's)", off_path)):
         predicted = {"route cue (zero residual)": np.zeros_like(val[2])}
