@@ -17,6 +17,7 @@ it is not, the labels (when and which way the expert turns), not the learner, ar
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -64,8 +65,9 @@ def training_set(sampler: SegmentSampler, episodes: list, n: int, share: float, 
     return [np.stack(c).astype(np.float32) for c in zip(*rows)]
 
 
-def fit(x: np.ndarray, y: np.ndarray, epochs: int, seed: int = 0) -> nn.Module:
-    """An MLP from (N, F) to (N, H, 2), Adam on the mean squared error, inputs and targets standardised."""
+def fit(x: np.ndarray, y: np.ndarray, epochs: int, seed: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+    """An MLP from (N, F) to (N, H, 2), Adam on the mean squared error, inputs standardised; returns the fitted
+    predictor (numpy in, numpy out)."""
     torch.manual_seed(seed)
     xt, yt = torch.as_tensor(x), torch.as_tensor(y).flatten(1)
     mx, sx = xt.mean(0), xt.std(0).clamp(min=1e-3)

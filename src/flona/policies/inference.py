@@ -13,10 +13,8 @@ from flona.policies.priors import rotate
 
 class FloDiffInference:
     """Sampling and encoding for ``FloDiffPolicy``, which holds what these methods read: ``net`` / ``ema_net``,
-    ``diffusion``, ``denoise``, ``normalizer``, ``depth_sensor``, ``horizon``, ``image_size``, ``pose_scale`` and the input
-    preparation (``_prepare``, ``_input_keys``, ``_encode``, ``prior``)."""
-
-    _sampling_counts: torch.Tensor | None = None  # (values sampled, values at the clip's bounds), on the device
+    ``diffusion``, ``denoise``, ``normalizer``, ``depth_sensor``, ``horizon``, ``image_size``, ``pose_scale``,
+    ``_sampling_counts`` and the input preparation (``_prepare``, ``_input_keys``, ``_encode``, ``prior``)."""
 
     def camera_depths(self, frames: torch.Tensor) -> torch.Tensor:
         """(N, 3, S, S) normalised current frames -> (N, sensor_columns) metres to the nearest obstacle per
