@@ -9,9 +9,10 @@ expert chunk to the route cue, from
   - route + depths: the same and a perfect sensor's column depths of the current frame (rays on the traversability
     map, furniture included, over the camera's field of view, capped at inputs.seen_range + plan_margin).
 Scored on validation samples drawn as training draws them, and on the validation scenes' off-path starts as
-benchmarks/open_loop.py scores policies (ADE / FDE, split by whether the expert leaves the route). Where the probe with depths is nearer the expert than the route
-cue, the departure is learnable from one frame's depths and a policy that fails there fails to learn it; where
-it is not, the labels (when and which way the expert turns), not the learner, are what to change.
+benchmarks/open_loop.py scores policies (ADE / FDE, split by whether the expert leaves the route). Where the
+probe with depths is nearer the expert than the route cue, the departure is learnable from one frame's depths and
+a policy that fails there fails to learn it; where it is not, the labels (when and which way the expert turns),
+not the learner, are what to change.
 """
 
 from __future__ import annotations
