@@ -31,28 +31,30 @@ from flona.data.segments import SegmentSampler
 from flona.policies.priors import route_reference
 
 
-def data_module(root: str | None, columns: int) -> FloNaDataModule:
+def data_module(root: str | None, columns: int) -> tuple[FloNaDataModule, float]:
+    """The default Loc-FloDiff(GT) data settings with off-path episodes on, and the chunk's step (metres)."""
     cfg = compose("train", ["+experiment=loc_gt", *([f"data.root={root}"] if root else [])])
     data = dict(cfg.data)
     data.pop("_target_", None)
     data.update(check=False, recovery_episodes=True, obstacle_columns=columns)
-    return FloNaDataModule(**{k: (dict(v) if hasattr(v, "keys") else v) for k, v in data.items()})
+    dm = FloNaDataModule(**{k: (dict(v) if hasattr(v, "keys") else v) for k, v in data.items()})
+    return dm, float(cfg.model.normalizer.spacing)
 
 
-def features(sampler: SegmentSampler, scene: str, k: int, t: int, g: int, fov: float | None = None
-             ) -> tuple[np.ndarray, ...]:
+def features(sampler: SegmentSampler, scene: str, k: int, t: int, g: int, spacing: float,
+             fov: float | None = None) -> tuple[np.ndarray, ...]:
     """(goal vector and route, flat), (columns,) depths in [0, 1] of the range over ``fov`` degrees (None: the
-    camera's), (H, 2) expert residual to the cue."""
+    camera's), (H, 2) expert residual to the cue stepped at ``spacing`` metres."""
     s = sampler.sample(scene, k, t, g, images=False)
     cfg = sampler.inputs.cfg
     route = torch.as_tensor(s["route"])[None]
-    cue = route_reference(route, cfg.route_points * cfg.route_spacing, sampler.cfg.horizon, 0.045)[0].numpy()
+    cue = route_reference(route, cfg.route_points * cfg.route_spacing, sampler.cfg.horizon, spacing)[0].numpy()
     depths = sampler.obstacle_depths(scene, k, t, fov) / (cfg.seen_range + cfg.plan_margin)
     return (np.concatenate([s["goal_vector"].ravel(), s["route"].ravel()]), depths,
             (s["waypoints"] - cue).astype(np.float32))
 
 
-def training_set(sampler: SegmentSampler, episodes: list, n: int, share: float, fov: float | None,
+def training_set(sampler: SegmentSampler, episodes: list, n: int, share: float, spacing: float, fov: float | None,
                  seed: int = 0) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     off = [e for e in episodes if e in sampler.recovery]
@@ -62,7 +64,7 @@ def training_set(sampler: SegmentSampler, episodes: list, n: int, share: float, 
         pool = off if off and rng.random() < share else on
         scene, k = pool[int(rng.integers(len(pool)))]
         t, g = sampler.draw_indices(rng, len(sampler.trajectory(scene, k)), sampler.recovery.get((scene, k)))
-        rows.append(features(sampler, scene, k, t, g, fov))
+        rows.append(features(sampler, scene, k, t, g, spacing, fov))
     return [np.stack(c).astype(np.float32) for c in zip(*rows)]
 
 
@@ -111,16 +113,16 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=256, help="validation off-path starts (as open_loop.py)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    dm = data_module(args.root, args.columns)
+    dm, spacing = data_module(args.root, args.columns)
     sampler = SegmentSampler(dm.dataset, dm.cfg)
-    train = training_set(sampler, sampler.episodes(dm.train_split), args.samples, dm.cfg.recovery_share, args.fov)
-    drawn = training_set(sampler, sampler.episodes(dm.val_split), args.val_samples, dm.cfg.recovery_share, args.fov,
-                         seed=1)
+    share = dm.cfg.recovery_share
+    train = training_set(sampler, sampler.episodes(dm.train_split), args.samples, share, spacing, args.fov)
+    drawn = training_set(sampler, sampler.episodes(dm.val_split), args.val_samples, share, spacing, args.fov, seed=1)
     starts = [e for e in sampler.episodes(dm.val_split) if e in sampler.recovery]
     np.random.default_rng(0).shuffle(starts)  # the same starts as open_loop.py
     starts = starts[:args.episodes]
     off_path = [np.stack(c) for c in zip(*[features(sampler, s, k, 0, int(sampler.recovery[(s, k)]["frames_to_goal"])
-                                                    - 1, args.fov) for s, k in starts])]
+                                                    - 1, spacing, args.fov) for s, k in starts])]
     inputs = {"route": lambda d: d[0], "route + depths": lambda d: np.concatenate([d[0], d[1]], 1)}
     probes = {name: fit(build(train), train[2], args.epochs) for name, build in inputs.items()}
     span = f"{args.fov:g} deg" if args.fov else "the camera's field of view"
