@@ -104,11 +104,13 @@ def test_the_deviation_weight_counts_samples_that_leave_the_prior_more():
             tiny_policy(**kw, loss_weights=dict(deviation=bad))
 
 
-def test_the_residual_head_learns_the_chunk_mean_and_the_samples_are_built_on_it(monkeypatch):
+@pytest.mark.parametrize("reads", ["cond", "features"])
+def test_the_residual_head_learns_the_chunk_mean_and_the_samples_are_built_on_it(monkeypatch, reads):
     """model.heads.residual: the head's squared error joins the loss, training drives the head alone to the expert,
-    and a sampled chunk is the prior + the decoded (head mean + the diffusion's sample)."""
-    kw = dict(inputs=dict(condition="relative"), action_prior="route", heads=dict(residual=True, residual_hidden=[64]),
-              optimizer={"lr": 5e-3}, ema=dict(enabled=False))
+    and a sampled chunk is the prior + the decoded (head mean + the diffusion's sample); on c_t or on the raw
+    relative features (residual_input)."""
+    kw = dict(inputs=dict(condition="relative"), action_prior="route", optimizer={"lr": 5e-3}, ema=dict(enabled=False),
+              heads=dict(residual=True, residual_hidden=[64], residual_input=reads))
     policy = tiny_policy(**kw)
     batch = make_batch(4)
     batch["waypoints"][:2] += torch.linspace(0, 0.4, H)[:, None]  # two chunks leave the route
@@ -116,7 +118,7 @@ def test_the_residual_head_learns_the_chunk_mean_and_the_samples_are_built_on_it
     def head_error():  # metres between the head's chunk (no diffusion) and the expert
         with torch.no_grad():
             prepared = policy._prepare(batch, policy._input_keys(training=True))
-            mean = policy.net.chunk_mean(policy._encode(policy.net, prepared).cond)
+            mean = policy.net.chunk_mean(policy._encode(policy.net, prepared))
             chunk = policy.normalizer.decode(mean) + policy.prior(prepared)
         return (chunk - batch["waypoints"]).norm(dim=-1).mean().item()
 
@@ -143,8 +145,16 @@ def test_the_residual_head_learns_the_chunk_mean_and_the_samples_are_built_on_it
                               chunk, atol=1e-4)
     with pytest.raises(ValueError, match="needs the residual head"):
         tiny_policy().set_sampler(num_inference_steps=0)
+    if reads == "features":  # the head reads no frame: other frames leave its chunk as it was
+        policy.set_sampler(num_inference_steps=0)
+        other = dict(batch, obs_images=torch.randn_like(batch["obs_images"]))
+        assert torch.allclose(policy.predict_action_chunk(other, frame="robot"), alone, atol=1e-6)
     with pytest.raises(ValueError, match="model.loss_weights.residual must be a finite number"):
         tiny_policy(**kw, loss_weights=dict(residual=-1.0))
+    with pytest.raises(ValueError, match="model.heads.residual_input=features reads the relative condition"):
+        tiny_policy(heads=dict(residual=True, residual_input="features"))
+    with pytest.raises(ValueError, match="model.heads.residual_input must be one of"):
+        tiny_policy(heads=dict(residual=True, residual_input="frames"))
 
 
 @pytest.mark.parametrize("reads", ["token", "features"])

@@ -12,8 +12,9 @@ relative condition, in training and rollouts alike (``camera_depths``), so the d
 shows of the furniture as plainly as it sees the route.
 Action prior (``action_prior``, ``policies.priors``): none (the paper) denoises the waypoints themselves;
 ``goal`` / ``route`` denoise their residual to the straight line to the goal / to the floor-plan route cue.
-Residual head (``heads.residual``): a regression of the normalised chunk's mean from c_t, trained on its squared
-error; the diffusion then denoises what the expert adds to that mean, and a sample is the mean plus it.
+Residual head (``heads.residual``): a regression of the normalised chunk's mean from c_t (or from the relative
+condition's raw features, ``heads.residual_input``), trained on its squared error; the diffusion then denoises
+what the expert adds to that mean, and a sample is the mean plus it.
 Training and validation live here; sampling and encoding for rollouts in ``policies.inference``.
 Validation ADE/FDE compare the sampled chunk with the expert waypoints in the robot frame, i.e. the
 action itself (for loc variants the same distances as in the world frame; naive's world placement would
@@ -267,7 +268,7 @@ class FloDiffPolicy(FloDiffInference, L.LightningModule):
             steps = torch.randint(0, self.diffusion_cfg.num_train_timesteps, (b,), generator=generator)
             steps = steps.to(actions.device)
         w = self.weights
-        mean = net.chunk_mean(enc.cond)  # (B, H, 2) normalised, or None
+        mean = net.chunk_mean(enc)  # (B, H, 2) normalised, or None
         target = actions if mean is None else actions - mean.detach()  # the head's error is its own loss's
         noisy = self.diffusion.noise.add_noise(target, noise, steps)
         per_sample = F.mse_loss(net.unet(noisy, steps, enc.cond), noise, reduction="none").mean(dim=(1, 2))  # (B,)
@@ -344,7 +345,7 @@ class FloDiffPolicy(FloDiffInference, L.LightningModule):
                       "ahead_": straight_ahead_reference(expert.shape[0], self.horizon, spacing, expert)}
         if "route" in batch:  # following the floor-plan route: what planning on the floor plan does
             references["route_"] = prior if self.action_prior == "route" else self.route_chunk(batch)
-        mean = net.chunk_mean(enc.cond)
+        mean = net.chunk_mean(enc)
         if mean is not None:  # the residual head alone, without the diffusion's samples
             decoded = self.normalizer.decode(mean)
             references["head_"] = decoded if prior is None else decoded + prior

@@ -39,7 +39,7 @@ class FloDiffInference:
             self._sampling_counts = counts if self._sampling_counts is None else self._sampling_counts + counts
         else:  # the residual head's mean alone (set_sampler with 0 steps)
             x = enc.cond.new_zeros(enc.cond.shape[0] * num_samples, self.horizon, 2)
-        mean = net.chunk_mean(enc.cond)
+        mean = net.chunk_mean(enc)
         if mean is not None:
             x = x + mean.repeat_interleave(num_samples, dim=0)
         chunk = self.normalizer.decode(x).view(enc.cond.shape[0], num_samples, self.horizon, 2)

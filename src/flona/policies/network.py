@@ -20,6 +20,7 @@ class Encoded(NamedTuple):
     cond: torch.Tensor               # (B, d_model) c_t after the pose/goal projection
     pose: torch.Tensor | None        # (B, 4) naive: predicted [position, heading point] / pose_scale
     tokens: torch.Tensor             # (B, C+1, d_model) the frames' tokens, oldest first
+    features: torch.Tensor | None = None  # (B, F) the relative condition's raw features (None: absolute)
 
 
 class FloDiffNet(nn.Module):
@@ -42,8 +43,16 @@ class FloDiffNet(nn.Module):
         self.unet = ConditionalUnet1D(action_dim=2, cond_dim=d_model, **dataclasses.asdict(unet))
         self.distance_head = MLPHead(d_model, 1, heads.distance_hidden)
         self.pose_head = MLPHead(d_model, 4, heads.pose_hidden) if variant == "naive" else None
-        # a direct regression signal: the denoiser's condition must tell where the chunk goes, not only its spread
-        self.residual_head = MLPHead(d_model, horizon * 2, heads.residual_hidden) if heads.residual else None
+        # a direct regression signal: the denoiser's condition must tell where the chunk goes, not only its spread;
+        # on the raw features it is a regression of its own that the denoiser's training cannot pull elsewhere
+        self.residual_input = heads.residual_input
+        self.residual_head = None
+        if heads.residual:
+            if heads.residual_input == "features" and not relative_features:
+                raise ValueError("model.heads.residual_input=features reads the relative condition's features: use "
+                                 "model.inputs.condition=relative")
+            width = relative_features if heads.residual_input == "features" else d_model
+            self.residual_head = MLPHead(width, horizon * 2, heads.residual_hidden)
         # an auxiliary task for psi: the current frame must tell how far each column's obstacle is
         self.obstacle_input, self.obstacle_feature_index = heads.obstacle_input, heads.obstacle_feature_index
         self.obstacle_head = None
@@ -58,11 +67,13 @@ class FloDiffNet(nn.Module):
             self.obstacle_head = ColumnDistanceHead(channels, heads.obstacle_columns)
         self.detach_pose = heads.detach_pose
 
-    def chunk_mean(self, cond: torch.Tensor) -> torch.Tensor | None:
-        """The residual head: (B, d_model) c_t -> (B, H, 2) normalised chunk mean; None without the head."""
+    def chunk_mean(self, enc: Encoded) -> torch.Tensor | None:
+        """The residual head: c_t or the raw features (``heads.residual_input``) -> (B, H, 2) normalised chunk
+        mean; None without the head."""
         if self.residual_head is None:
             return None
-        return self.residual_head(cond).view(cond.shape[0], -1, 2)
+        x = enc.features if self.residual_input == "features" else enc.cond
+        return self.residual_head(x).view(x.shape[0], -1, 2)
 
     def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
         """psi on single frames: (N, 3, S, S) normalised frames -> (N, d_model) tokens (each frame alone)."""
@@ -98,7 +109,7 @@ class FloDiffNet(nn.Module):
         context = self.fusion(torch.cat([obs_tokens, plan_token[:, None]], dim=1), mask)
         if self.features is not None:
             return Encoded(context, self.condition(torch.cat([context, self.features(features)], dim=1)), None,
-                           obs_tokens)
+                           obs_tokens, features)
         predicted = None
         if pose is None:
             predicted = self.pose_head(context)

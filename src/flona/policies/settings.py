@@ -34,6 +34,7 @@ class UNetConfig:
 
 
 OBSTACLE_INPUTS = ("token", "features")
+RESIDUAL_INPUTS = ("cond", "features")
 
 
 @dataclass
@@ -50,12 +51,17 @@ class HeadsConfig:
     residual: bool = False       # a regression head predicts the mean of the normalised chunk from c_t (trained on
     #                              its squared error); the diffusion then denoises only what the expert adds to it
     residual_hidden: tuple[int, ...] = (256, 256)
+    residual_input: str = "cond"  # cond: c_t (shared with the denoiser) | features: the relative condition's raw
+    #                               features alone (goal vector, route cue, camera depths), not the frames' tokens
 
     def __post_init__(self):
         if not isinstance(self.obstacle_columns, int) or self.obstacle_columns < 0:
             raise ValueError(f"model.heads.obstacle_columns must be an integer >= 0, got {self.obstacle_columns!r}")
         if self.obstacle_input not in OBSTACLE_INPUTS:
             raise ValueError(f"model.heads.obstacle_input must be one of {OBSTACLE_INPUTS}, got {self.obstacle_input!r}")
+        if self.residual_input not in RESIDUAL_INPUTS:
+            raise ValueError(f"model.heads.residual_input must be one of {RESIDUAL_INPUTS}, "
+                             f"got {self.residual_input!r}")
 
 
 @dataclass
