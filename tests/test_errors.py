@@ -63,7 +63,8 @@ def test_bad_input_in_the_run_and_in_the_command_line(micro_world, tmp_path, mon
     assert err == "error: Missing mandatory value: data.root\n"
     err = run(train.main, train_args(micro_world, tmp_path, "world.camera.fov=90"), monkeypatch, capsys)
     assert "holds a world rendered with a 45 deg camera" in err and "world.camera.fov is 90" in err
-    err = run(train.main, ["+experiment=loc_astar_gt", f"data.root={micro_world}"], monkeypatch, capsys)
+    err = run(train.main, ["+experiment=loc_astar_gt", f"data.root={micro_world}", f"hydra.run.dir={tmp_path / 'run'}"],
+              monkeypatch, capsys)
     assert "nothing to train" in err and "python -m flona.evaluate +experiment=loc_astar_gt" in err
     err = run(train.main, train_args(micro_world, tmp_path, "trainer.max_epochs=4", "trainer.check_val_every_n_epoch=3"),
               monkeypatch, capsys)

@@ -72,6 +72,26 @@ def test_route_cue_is_robot_frame_points_held_at_the_goal(two_rooms):
     assert east[3, 1] > 0.3
 
 
+def test_plan_rays_are_the_walls_round_the_robot_in_its_frame(two_rooms):
+    """model.inputs.plan_rays: metres to the floor plan's walls along rays evenly round the robot, the first
+    ahead, counter-clockwise, over plan_ray_range; the same whatever the yaw once turned with the robot."""
+    plan, frame = two_rooms
+    builder = PolicyInputs(dataclasses.replace(RELATIVE, plan_rays=4, plan_ray_range=2.0), image_size=32)
+    # 0.45 m west of the wall at x = 0 (its face at -0.05), below the door, 0.9 m north of the outer wall
+    position = np.array([-0.5, -1.0])
+    rays = builder.plan_rays("A_0", plan, frame, position, 0.0)  # facing east, the wall
+    assert rays.shape == (4,) and rays.dtype == np.float32
+    np.testing.assert_allclose(rays * 2.0, [0.45, 2.0, 2.0, 0.9], atol=0.02)  # ahead, left, behind, right
+    turned = builder.plan_rays("A_0", plan, frame, position, math.pi / 2)  # facing north: the wall on the right
+    np.testing.assert_allclose(turned * 2.0, [2.0, 2.0, 0.9, 0.45], atol=0.02)
+    out = builder.without_frames("A_0", plan, frame, position, 0.0, np.array([2.0, -1.0]))
+    np.testing.assert_array_equal(out["plan_rays"], rays)
+    assert "plan_rays" not in PolicyInputs(RELATIVE, 32).without_frames("A_0", plan, frame, position, 0.0,
+                                                                          np.array([2.0, -1.0]))
+    with pytest.raises(ValueError, match="plan_rays >= 0 and plan_ray_range > 0"):
+        InputConfig(condition="relative", plan_rays=-1)
+
+
 def test_route_ahead_pads_short_routes():
     route = np.array([[0.0, 0.0], [0.5, 0.0]])
     np.testing.assert_allclose(route_ahead(route, 4, 0.2), [[0.2, 0], [0.4, 0], [0.5, 0], [0.5, 0]])

@@ -85,6 +85,23 @@ def test_sampling_counts_the_values_held_at_the_clip():
     assert 0.0 <= policy.clamped_share <= 1.0
 
 
+def test_the_plan_rays_join_the_relative_condition_unless_the_floor_plan_is_masked():
+    """model.inputs.plan_rays: the batch must carry them, they widen the relative features and move c_t;
+    loc_diff, which masks the floor plan, reads none."""
+    policy = tiny_policy(inputs=dict(condition="relative", plan_rays=6))
+    assert policy.relative_features == tiny_policy(inputs=dict(condition="relative")).relative_features + 6
+    batch = make_batch()
+    with pytest.raises(ValueError, match="batch lacks 'plan_rays'"):
+        policy(batch)
+    batch["plan_rays"] = torch.rand(4, 6, generator=seeded())
+    prepared = policy._prepare(batch, policy._input_keys(training=True))
+    cond = policy._encode(policy.net, prepared).cond
+    prepared["plan_rays"] = prepared["plan_rays"].flip(0)
+    assert not torch.allclose(cond, policy._encode(policy.net, prepared).cond)
+    masked = tiny_policy("loc_diff", inputs=dict(condition="relative", plan_rays=6))
+    assert not masked.uses_plan_rays and "plan_rays" not in masked._input_keys(training=True)
+
+
 def test_the_deviation_weight_counts_samples_that_leave_the_prior_more():
     """model.loss_weights.deviation: the diffusion loss is a mean weighted by 1 + w x each expert chunk's largest
     distance from the prior; the logged diffusion_loss stays the plain mean."""

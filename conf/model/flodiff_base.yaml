@@ -69,6 +69,8 @@ inputs:                  # how flona.data.inputs.PolicyInputs builds the inputs,
   seen_radius: 0.25      #   route cells this close to a sighting cost 1 + seen_weight times more
   seen_weight: 50.0
   plan_margin: 0.3       #   on the floor plan, a sighting must be this much nearer than the plan's wall on its ray
+  plan_rays: 0           # > 0: the distances to the floor plan's walls along this many rays evenly round the robot
+  plan_ray_range: 2.0    #   (metres, capped here) join the relative condition (what the route cue leaves out: doors)
 action_prior: route      # the chunk denoised is the residual to: route (the floor-plan route cue, steps of
 #                          normalizer.spacing) | goal (the straight line to the goal) | none (the paper: the chunk)
 diffusion:

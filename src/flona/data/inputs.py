@@ -10,6 +10,8 @@ Its settings travel in the checkpoint (``model.inputs``). Keys it returns (befor
   goal_vector (3,): goal in the robot frame, [x, y] / max(distance, 1 m) and tanh(distance / 5 m)
   route (R, 2): robot-frame points every ``route_spacing`` m along the A* route on the floor plan from
                 the pose to the goal, held at the goal, divided by R * route_spacing   -- ``relative`` only
+  plan_rays (P,): metres to the floor plan's walls along P rays evenly round the robot, the first straight
+                ahead, counter-clockwise, divided by ``plan_ray_range`` (their cap)  -- ``relative``, P > 0 only
 
 The route is planned on the floor plan (``route_map=floor_plan``) or on nothing but what the camera saw
 (``route_map=seen``: the floor plan masked, as Loc-Diff; free wherever nothing was seen), and goes around
@@ -62,6 +64,8 @@ class InputConfig:
     seen_radius: float = 0.25  # metres: route cells this close to a sighting cost more ...
     seen_weight: float = 50.0  # ... 1 + this many times
     plan_margin: float = 0.3  # metres: on the floor plan, a sighting must be this much nearer than its wall
+    plan_rays: int = 0  # relative: the walls round the robot, rays cast on the floor plan (0: none)
+    plan_ray_range: float = 2.0  # metres: the rays' cap
 
     def __post_init__(self):
         if self.condition not in CONDITIONS:
@@ -72,6 +76,9 @@ class InputConfig:
         if self.route_radius < 0 or self.route_clearance < 0 or self.look_ahead <= 0:
             raise ValueError(f"model.inputs: route_radius >= 0, route_clearance >= 0 and look_ahead > 0 required, "
                              f"got {self.route_radius}, {self.route_clearance}, {self.look_ahead}")
+        if self.plan_rays < 0 or self.plan_ray_range <= 0:
+            raise ValueError(f"model.inputs: plan_rays >= 0 and plan_ray_range > 0 required, got {self.plan_rays}, "
+                             f"{self.plan_ray_range}")
         if self.route_map not in ROUTE_MAPS:
             raise ValueError(f"model.inputs.route_map must be one of {ROUTE_MAPS}, got {self.route_map!r}")
         if (self.seen_every < 0 or self.seen_columns < 1 or self.seen_range <= 0 or self.seen_radius < 0
@@ -184,6 +191,17 @@ class PolicyInputs:
         ahead = route_ahead(path, c.route_points, c.route_spacing)
         return (to_robot_frame(ahead, position, yaw) / (c.route_points * c.route_spacing)).astype(np.float32)
 
+    def plan_rays(self, scene: str, plan: np.ndarray, frame: MapFrame, position: np.ndarray,
+                  yaw: float) -> np.ndarray:
+        """(P,) float32 ``plan_rays`` (see the module docstring): the floor plan's walls round the pose."""
+        c = self.cfg
+        key = (scene, "plan_rays", c.plan_ray_range)
+        if key not in self._casters:
+            self._casters[key] = RayCaster(plan, frame, c.plan_ray_range)
+        angles = yaw + 2 * np.pi * np.arange(c.plan_rays) / c.plan_rays
+        return (self._casters[key].cast(np.asarray(position, np.float64)[None], angles)[0]
+                / c.plan_ray_range).astype(np.float32)
+
     def __call__(self, scene: str, plan: np.ndarray, frame: MapFrame, frames: np.ndarray, position: np.ndarray,
                  yaw: float, goal: np.ndarray, heading_point: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The input keys for ``frames`` ((C+1, 3, S, S), prepared with ``frame``) at pose (position, yaw)
@@ -205,4 +223,6 @@ class PolicyInputs:
             out["goal_vector"] = goal_vector(position, yaw, goal)
             if self.cfg.uses_route:
                 out["route"] = self.route(scene, plan, frame, position, yaw, goal, route_grid)
+            if self.cfg.plan_rays:
+                out["plan_rays"] = self.plan_rays(scene, plan, frame, position, yaw)
         return out

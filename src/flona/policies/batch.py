@@ -5,6 +5,7 @@ Batch contract (B = batch, C = context_size, S = image_size, H = horizon, R = ro
   obs_images (B, C+1, 3, S, S) normalised frames, oldest first; floor_plan (B, 3, S, S);
   position (B, 2) world metres; yaw (B,) rad; heading_point (B, 2) world metres; goal (B, 2) world metres;
   goal_vector (B, 3) and route (B, R, 2) robot-frame, scaled to about 1 (``inputs.condition=relative``);
+  plan_rays (B, P) in [0, 1], the floor plan's walls round the robot (``inputs.plan_rays``, relative only);
   waypoints (B, H, 2) robot-frame metres (training / validation); distance (B,) label units (frames);
   obstacle_depths (B, N) metres to the nearest obstacle along each of the current frame's N columns, capped at
   the sensor's range (training / validation, with the obstacle head: ``model.heads.obstacle_columns``).
@@ -24,14 +25,15 @@ import torch
 
 
 def batch_shapes(b: int, context_size: int, image_size: int, horizon: int, d_model: int,
-                 route_points: int, obstacle_columns: int = 0, sensor_columns: int = 0) -> dict[str, tuple[int, ...]]:
+                 route_points: int, obstacle_columns: int = 0, sensor_columns: int = 0,
+                 plan_rays: int = 0) -> dict[str, tuple[int, ...]]:
     """The shape of every key a policy may read, for a batch of ``b``."""
     s, t = image_size, context_size + 1
     return {"obs_images": (b, t, 3, s, s), "floor_plan": (b, 3, s, s), "obs_tokens": (b, t, d_model),
             "plan_token": (b, d_model), "position": (b, 2), "yaw": (b,), "heading_point": (b, 2),
             "goal": (b, 2), "waypoints": (b, horizon, 2), "distance": (b,), "goal_vector": (b, 3),
             "route": (b, route_points, 2), "obstacle_depths": (b, obstacle_columns),
-            "camera_depths": (b, sensor_columns)}
+            "camera_depths": (b, sensor_columns), "plan_rays": (b, plan_rays)}
 
 
 def checked_batch(batch: dict, keys: list[str], shapes: dict[str, tuple[int, ...]]) -> dict[str, torch.Tensor]:

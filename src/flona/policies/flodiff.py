@@ -155,7 +155,8 @@ class FloDiffPolicy(FloDiffInference, L.LightningModule):
         """The ``keys`` of ``batch`` as float32, after checking their shapes and values (``policies.batch``)."""
         b = batch[keys[0]].shape[0] if keys[0] in batch else 0
         shapes = batch_shapes(b, self.context_size, self.image_size, self.horizon, self.hparams.d_model,
-                              self.inputs_cfg.route_points, self.obstacle_columns, self.sensor_columns)
+                              self.inputs_cfg.route_points, self.obstacle_columns, self.sensor_columns,
+                              self.inputs_cfg.plan_rays)
         return checked_batch(batch, keys, shapes)
 
     @property
@@ -166,13 +167,20 @@ class FloDiffPolicy(FloDiffInference, L.LightningModule):
         return c.uses_route and (self.variant != "loc_diff" or c.route_map == "seen")
 
     @property
+    def uses_plan_rays(self) -> bool:
+        """Whether the floor plan's walls round the robot are an input (loc_diff masks the floor plan)."""
+        c = self.inputs_cfg
+        return c.condition == "relative" and c.plan_rays > 0 and self.variant != "loc_diff"
+
+    @property
     def relative_features(self) -> int:
-        """Width of the relative condition (0: absolute): the goal vector, unless masked the route, and the
-        camera depths with a depth sensor."""
+        """Width of the relative condition (0: absolute): the goal vector, unless masked the route and the plan
+        rays, and the camera depths with a depth sensor."""
         c = self.inputs_cfg
         if c.condition != "relative":
             return 0
-        return 3 + (2 * c.route_points if self.uses_route_cue else 0) + self.sensor_columns
+        return (3 + (2 * c.route_points if self.uses_route_cue else 0) + (c.plan_rays if self.uses_plan_rays else 0)
+                + self.sensor_columns)
 
     @property
     def plan_token_source(self) -> str | None:
@@ -199,6 +207,8 @@ class FloDiffPolicy(FloDiffInference, L.LightningModule):
             keys.append("goal_vector")
         if self.uses_route_cue and self.relative_features:
             keys.append("route")
+        if self.uses_plan_rays:
+            keys.append("plan_rays")
         if self.sensor_columns and tokens:
             keys.append("camera_depths")
         if training:
@@ -216,6 +226,7 @@ class FloDiffPolicy(FloDiffInference, L.LightningModule):
             plan_token = net.encode_floor_plan(batch["floor_plan"], current)
         if self.relative_features:
             parts = [batch["goal_vector"]] + ([batch["route"].flatten(1)] if "route" in batch else [])
+            parts += [batch["plan_rays"]] if "plan_rays" in batch else []
             if self.sensor_columns:
                 depths = batch.get("camera_depths")
                 if depths is None:
