@@ -45,7 +45,7 @@ heads:
   residual: false        # true: a regression head predicts the mean of the chunk (normalised residual to the prior)
   residual_hidden: [256, 256]  # from c_t, trained on its squared error; the diffusion denoises what the expert adds
   residual_input: cond   # cond: the head reads c_t | features: the relative condition's raw features alone (goal
-  #                        vector, route cue, camera depths with model.depth_sensor), as benchmarks/deviation_probe.py
+  #                        vector, route cue, inputs.plan_rays, model.depth_sensor's depths), as deviation_probe.py
 normalizer:              # robot-frame waypoints / spacing -> per-step deltas -> [-1, 1] from [low, high]
   spacing: 0.045
   low: [-2.5, -4.0]      # the authors' range (used when fit is false)

@@ -52,7 +52,7 @@ class HeadsConfig:
     #                              its squared error); the diffusion then denoises only what the expert adds to it
     residual_hidden: tuple[int, ...] = (256, 256)
     residual_input: str = "cond"  # cond: c_t (shared with the denoiser) | features: the relative condition's raw
-    #                               features alone (goal vector, route cue, camera depths), not the frames' tokens
+    #                               features alone (goal vector, route cue, plan rays, camera depths), no tokens
 
     def __post_init__(self):
         if not isinstance(self.obstacle_columns, int) or self.obstacle_columns < 0:
