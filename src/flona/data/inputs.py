@@ -113,7 +113,7 @@ class PolicyInputs:
         self.cfg, self.image_size = cfg, image_size
         self._plans: dict[str, np.ndarray] = {}
         self._routes: dict[str, RouteGrid] = {}
-        self._casters: dict[tuple[str, str], RayCaster] = {}  # (scene, floor_plan | obstacles) -> its caster
+        self._casters: dict[tuple[str, str, float], RayCaster] = {}  # (scene, floor_plan | obstacles, reach)
 
     def frame(self, image: np.ndarray) -> np.ndarray:
         """(R, R, 3) uint8 camera frame -> (3, S, S) float32 (centre crop, resize, ImageNet normalisation)."""
@@ -132,10 +132,8 @@ class PolicyInputs:
             self._routes[scene] = RouteGrid(walls, frame, c.route_radius, c.route_cell, c.route_clearance)
         return self._routes[scene]
 
-    def _caster(self, scene: str, what: str, occupancy: np.ndarray, frame: MapFrame,
-                margin: float | None = None) -> RayCaster:
-        """Rays out to ``seen_range`` + ``margin`` (None: ``plan_margin``) metres."""
-        reach = self.cfg.seen_range + (self.cfg.plan_margin if margin is None else margin)
+    def _caster(self, scene: str, what: str, occupancy: np.ndarray, frame: MapFrame, reach: float) -> RayCaster:
+        """The scene's caster on ``what`` (floor_plan | obstacles), rays out to ``reach`` metres."""
         if (scene, what, reach) not in self._casters:
             self._casters[(scene, what, reach)] = RayCaster(occupancy, frame, reach)
         return self._casters[(scene, what, reach)]
@@ -149,7 +147,7 @@ class PolicyInputs:
         margin = c.plan_margin if plan_margin is None else float(plan_margin)
         poses, d = np.asarray(poses, np.float64).reshape(-1, 3), np.asarray(distances, np.float64)
         rays = poses[:, 2:3] + np.asarray(angles, np.float64)[None]
-        walls = self._caster(scene, "floor_plan", plan, frame, margin).cast(poses[:, :2], rays) \
+        walls = self._caster(scene, "floor_plan", plan, frame, c.seen_range + margin).cast(poses[:, :2], rays) \
             if c.route_map == "floor_plan" else None
         keep = sighting_mask(d, walls, c.seen_range, margin)
         points = poses[:, None, :2] + d[..., None] * np.stack([np.cos(rays), np.sin(rays)], -1)
@@ -162,7 +160,8 @@ class PolicyInputs:
         traversability map), capped at ``seen_range`` + ``plan_margin``."""
         angles = column_angles(columns, fov)
         p = np.asarray(poses, np.float64).reshape(-1, 3)
-        depths = self._caster(scene, "obstacles", obstacles, frame).cast(p[:, :2], p[:, 2:3] + angles[None])
+        reach = self.cfg.seen_range + self.cfg.plan_margin
+        depths = self._caster(scene, "obstacles", obstacles, frame, reach).cast(p[:, :2], p[:, 2:3] + angles[None])
         return depths.reshape(np.shape(poses)[:-1] + (columns,))
 
     def seen_from(self, scene: str, plan: np.ndarray, obstacles: np.ndarray, frame: MapFrame, poses: np.ndarray,
@@ -195,12 +194,9 @@ class PolicyInputs:
                   yaw: float) -> np.ndarray:
         """(P,) float32 ``plan_rays`` (see the module docstring): the floor plan's walls round the pose."""
         c = self.cfg
-        key = (scene, "plan_rays", c.plan_ray_range)
-        if key not in self._casters:
-            self._casters[key] = RayCaster(plan, frame, c.plan_ray_range)
         angles = yaw + 2 * np.pi * np.arange(c.plan_rays) / c.plan_rays
-        return (self._casters[key].cast(np.asarray(position, np.float64)[None], angles)[0]
-                / c.plan_ray_range).astype(np.float32)
+        caster = self._caster(scene, "floor_plan", plan, frame, c.plan_ray_range)
+        return (caster.cast(np.asarray(position, np.float64)[None], angles)[0] / c.plan_ray_range).astype(np.float32)
 
     def __call__(self, scene: str, plan: np.ndarray, frame: MapFrame, frames: np.ndarray, position: np.ndarray,
                  yaw: float, goal: np.ndarray, heading_point: np.ndarray | None = None) -> dict[str, np.ndarray]:
